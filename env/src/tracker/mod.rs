@@ -1,0 +1,277 @@
+//! Trackers and controllers: how a planned [`Trajectory`] becomes the next ego state.
+//!
+//! A [`Tracker`] turns (ego state, trajectory) into a [`Command`] (acceleration, steering
+//! rate): nuPlan's [`LqrTracker`] and [`IlqrTracker`] here, the RL adapter elsewhere. A
+//! [`Controller`] produces the next [`EgoState`]: either [`TwoStageController`] (a tracker, an
+//! optional [`Actuator`] stage and a [`MotionModel`], nuPlan's two-stage controller) or
+//! [`PerfectTracking`], which places the ego exactly on the trajectory and has no command.
+
+mod fit;
+mod ilqr;
+mod lqr;
+
+pub use fit::{FitPenalties, ProfileFit};
+pub use ilqr::{IlqrParams, IlqrTracker, IlqrWarmStartParams};
+pub use lqr::{LqrParams, LqrTracker};
+
+use crate::dynamics::{Actuator, ActuatorConfig, ActuatorError, Command, MotionModel, VehicleModel};
+use crate::geometry::Pose;
+use crate::state::EgoState;
+use crate::trajectory::{Trajectory, TrajectoryError};
+use thiserror::Error;
+
+/// Why a tracker or controller could not produce its output.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum TrackError {
+    /// The trajectory could not be queried (e.g. it does not cover the current time).
+    #[error(transparent)]
+    Trajectory(#[from] TrajectoryError),
+    /// The trajectory is too short for this tracker.
+    #[error("{tracker}: the trajectory resamples to {got} poses, at least {needed} are needed")]
+    TooShort {
+        /// Which tracker.
+        tracker: &'static str,
+        /// Poses needed.
+        needed: usize,
+        /// Poses available.
+        got: usize,
+    },
+    /// The solver hit a state it cannot handle.
+    #[error("{tracker}: {reason}")]
+    Solver {
+        /// Which tracker.
+        tracker: &'static str,
+        /// What happened.
+        reason: String,
+    },
+    /// A parameter is out of range.
+    #[error("tracker parameter `{name}` must be {expected}, got {value}")]
+    BadParameter {
+        /// Parameter name.
+        name: &'static str,
+        /// The value given.
+        value: f64,
+        /// What was expected.
+        expected: &'static str,
+    },
+    /// The actuator stage is misconfigured.
+    #[error(transparent)]
+    Actuator(#[from] ActuatorError),
+    /// Perfect tracking reached nuPlan's speed bound.
+    #[error("perfect tracking: speed {speed} m/s at t = {time_s} s is at or above the 50 m/s bound")]
+    TooFast {
+        /// Speed [m/s].
+        speed: f64,
+        /// Time [s].
+        time_s: f64,
+    },
+}
+
+/// Turns the planned trajectory and the current ego state into a control command.
+pub trait Tracker: Send {
+    /// The command to apply from `current_us` to `next_us` (microseconds).
+    fn track(
+        &mut self,
+        current_us: i64,
+        next_us: i64,
+        state: &EgoState,
+        trajectory: &Trajectory,
+    ) -> Result<Command, TrackError>;
+}
+
+impl<T: Tracker + ?Sized> Tracker for Box<T> {
+    fn track(
+        &mut self,
+        current_us: i64,
+        next_us: i64,
+        state: &EgoState,
+        trajectory: &Trajectory,
+    ) -> Result<Command, TrackError> {
+        (**self).track(current_us, next_us, state, trajectory)
+    }
+}
+
+/// Produces the next ego state from the current one and the planned trajectory.
+pub trait Controller: Send {
+    /// Prepares for a new episode starting at `state` (clears actuator delay lines).
+    fn reset(&mut self, state: &EgoState);
+    /// The ego state at `next_us`, given the state at `current_us` and the trajectory.
+    fn step(
+        &mut self,
+        current_us: i64,
+        next_us: i64,
+        state: &EgoState,
+        trajectory: &Trajectory,
+    ) -> Result<EgoState, TrackError>;
+}
+
+/// nuPlan's perfect tracking: the next state is the trajectory interpolated at the next time.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct PerfectTracking;
+
+impl Controller for PerfectTracking {
+    fn reset(&mut self, _state: &EgoState) {}
+
+    fn step(
+        &mut self,
+        _current_us: i64,
+        next_us: i64,
+        _state: &EgoState,
+        trajectory: &Trajectory,
+    ) -> Result<EgoState, TrackError> {
+        let next = trajectory.state_at(next_us)?;
+        if next.speed() >= 50.0 {
+            return Err(TrackError::TooFast {
+                speed: next.speed(),
+                time_s: next.time_s(),
+            });
+        }
+        Ok(next)
+    }
+}
+
+/// nuPlan's two-stage controller: tracker -> (actuator) -> motion model.
+#[derive(Debug, Clone)]
+pub struct TwoStageController<T, M> {
+    /// The tracker.
+    pub tracker: T,
+    /// The motion model.
+    pub model: M,
+    actuator: Actuator,
+}
+
+impl<T: Tracker, M: MotionModel> TwoStageController<T, M> {
+    /// A controller with no actuator stage.
+    pub fn new(tracker: T, model: M) -> Self {
+        Self {
+            tracker,
+            model,
+            actuator: Actuator::new(ActuatorConfig::default()).expect("identity actuator"),
+        }
+    }
+
+    /// A controller with an actuator stage (delay, saturation) before the motion model.
+    pub fn with_actuator(tracker: T, model: M, actuator: ActuatorConfig) -> Result<Self, TrackError> {
+        Ok(Self {
+            tracker,
+            model,
+            actuator: Actuator::new(actuator)?,
+        })
+    }
+}
+
+impl<T: Tracker, M: MotionModel> Controller for TwoStageController<T, M> {
+    fn reset(&mut self, state: &EgoState) {
+        self.actuator.reset(state);
+    }
+
+    fn step(
+        &mut self,
+        current_us: i64,
+        next_us: i64,
+        state: &EgoState,
+        trajectory: &Trajectory,
+    ) -> Result<EgoState, TrackError> {
+        let command = self.tracker.track(current_us, next_us, state, trajectory)?;
+        let applied = self.actuator.apply(command);
+        Ok(self.model.propagate(state, applied, next_us - current_us))
+    }
+}
+
+/// The controllers selectable by name, as `gapsim track --controller` accepts them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ControllerKind {
+    /// [`PerfectTracking`].
+    Perfect,
+    /// [`LqrTracker`] + motion model.
+    Lqr,
+    /// [`IlqrTracker`] + motion model.
+    Ilqr,
+}
+
+impl ControllerKind {
+    /// All kinds, in the order reports list them.
+    pub const ALL: [ControllerKind; 3] = [Self::Lqr, Self::Ilqr, Self::Perfect];
+
+    /// The kind of that name (`perfect`, `lqr`, `ilqr`).
+    pub fn from_name(name: &str) -> Option<Self> {
+        match name {
+            "perfect" => Some(Self::Perfect),
+            "lqr" => Some(Self::Lqr),
+            "ilqr" => Some(Self::Ilqr),
+            _ => None,
+        }
+    }
+
+    /// The name.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Perfect => "perfect",
+            Self::Lqr => "lqr",
+            Self::Ilqr => "ilqr",
+        }
+    }
+
+    /// A controller of this kind with nuPlan's default parameters over `model`.
+    pub fn build(
+        &self,
+        model: VehicleModel,
+        actuator: ActuatorConfig,
+    ) -> Result<Box<dyn Controller>, TrackError> {
+        Ok(match self {
+            Self::Perfect => Box::new(PerfectTracking),
+            Self::Lqr => Box::new(TwoStageController::with_actuator(
+                LqrTracker::default(),
+                model,
+                actuator,
+            )?),
+            Self::Ilqr => Box::new(TwoStageController::with_actuator(
+                IlqrTracker::default(),
+                model,
+                actuator,
+            )?),
+        })
+    }
+}
+
+/// Resamples the trajectory's poses every `dt` from its start to its end, adding one more
+/// sample when it still fits within the end (nuPlan's
+/// `get_interpolated_reference_trajectory_poses`). Times go to `times_s` (`us / 1e6`).
+pub(crate) fn resample_poses(
+    trajectory: &Trajectory,
+    dt: f64,
+    times_s: &mut Vec<f64>,
+    poses: &mut Vec<Pose>,
+) -> Result<(), TrajectoryError> {
+    times_s.clear();
+    poses.clear();
+    let step = (dt * 1e6) as i64;
+    let (start, end) = (trajectory.start_us(), trajectory.end_us());
+    let mut t = start;
+    let mut last = None;
+    while t < end {
+        times_s.push(t as f64 / 1e6);
+        poses.push(trajectory.pose_at(t)?);
+        last = Some(t);
+        t += step;
+    }
+    // np.arange excludes the end; the last grid time plus one step is added if it fits.
+    if let Some(last) = last {
+        if last + step <= end {
+            times_s.push((last + step) as f64 / 1e6);
+            poses.push(trajectory.pose_at(last + step)?);
+        }
+    }
+    Ok(())
+}
+
+fn check_command(tracker: &'static str, c: Command) -> Result<Command, TrackError> {
+    if c.accel.is_finite() && c.steering_rate.is_finite() {
+        Ok(c)
+    } else {
+        Err(TrackError::Solver {
+            tracker,
+            reason: format!("non-finite command (accel {}, steering rate {})", c.accel, c.steering_rate),
+        })
+    }
+}

@@ -1,0 +1,37 @@
+//! `gapsim`: the command line of the gapsim workspace.
+
+mod track;
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+/// gapsim: nuPlan-style closed-loop driving simulation for the imitation-gap study.
+#[derive(Parser)]
+#[command(name = "gapsim", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run one tracker conformance case through a controller and write the result.
+    Track(track::TrackArgs),
+    /// Run every conformance case of a folder against its expected files.
+    Conformance(track::ConformanceArgs),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Track(args) => track::track(args),
+        Command::Conformance(args) => track::conformance(args),
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

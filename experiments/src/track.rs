@@ -1,0 +1,144 @@
+//! `gapsim track` and `gapsim conformance`: nuPlan tracker conformance cases.
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use gapsim_env::conformance::{
+    run_directory, TrackingCase, TrackingResult, HEADING_TOLERANCE, POSITION_TOLERANCE,
+};
+use gapsim_env::dynamics::{ActuatorConfig, VehicleModel};
+use gapsim_env::tracker::ControllerKind;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// Arguments of `gapsim track`.
+#[derive(Args)]
+pub struct TrackArgs {
+    /// The case file (format gapsim-tracker-case/1).
+    case: PathBuf,
+    /// Controller: lqr, ilqr or perfect.
+    #[arg(long)]
+    controller: String,
+    /// Vehicle model: kinematic (nuPlan's bicycle, default) or dynamic.
+    #[arg(long, default_value = "kinematic")]
+    vehicle_model: String,
+    /// Actuator transport delay in steps (0: none).
+    #[arg(long, default_value_t = 0)]
+    actuator_delay: usize,
+    /// Saturate the commanded acceleration at this value [m/s^2].
+    #[arg(long)]
+    max_accel: Option<f64>,
+    /// Saturate the commanded deceleration at minus this value [m/s^2].
+    #[arg(long)]
+    max_decel: Option<f64>,
+    /// Saturate the commanded |steering rate| at this value [rad/s].
+    #[arg(long)]
+    max_steering_rate: Option<f64>,
+    /// Write the result here (gapsim-tracker-result/1) instead of standard output.
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+/// Arguments of `gapsim conformance`.
+#[derive(Args)]
+pub struct ConformanceArgs {
+    /// Folder holding NAME.json cases and NAME.CONTROLLER.expected.json results.
+    dir: PathBuf,
+}
+
+fn controller_kind(name: &str) -> Result<ControllerKind> {
+    ControllerKind::from_name(name).with_context(|| {
+        format!("unknown --controller '{name}': expected one of lqr, ilqr, perfect")
+    })
+}
+
+fn vehicle_model(name: &str) -> Result<VehicleModel> {
+    VehicleModel::from_name(name).with_context(|| {
+        format!(
+            "unknown --vehicle-model '{name}': expected one of {}",
+            VehicleModel::NAMES.join(", ")
+        )
+    })
+}
+
+/// `gapsim track`.
+pub fn track(args: TrackArgs) -> Result<ExitCode> {
+    let kind = controller_kind(&args.controller)?;
+    let model = vehicle_model(&args.vehicle_model)?;
+    let actuator = ActuatorConfig {
+        delay_steps: args.actuator_delay,
+        min_accel: args.max_decel.map(|d| -d),
+        max_accel: args.max_accel,
+        max_steering_rate: args.max_steering_rate,
+    };
+    actuator.validate().context("bad actuator option")?;
+    let case = TrackingCase::load(&args.case)?;
+    let states = case.run(&args.case, kind, model, actuator)?;
+    let result = TrackingResult::from_states(&case.name, kind.name(), &states);
+    let json = serde_json::to_string_pretty(&result)?;
+    match args.out {
+        Some(path) => write_atomic(&path, json.as_bytes())
+            .with_context(|| format!("cannot write {}", path.display()))?,
+        None => println!("{json}"),
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Writes `bytes` to `path` through a temporary file and a rename.
+fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> std::io::Result<()> {
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty());
+    if let Some(d) = dir {
+        std::fs::create_dir_all(d)?;
+    }
+    let tmp = path.with_extension(format!("tmp{}", std::process::id()));
+    std::fs::write(&tmp, bytes)?;
+    std::fs::rename(&tmp, path)
+}
+
+/// `gapsim conformance`.
+pub fn conformance(args: ConformanceArgs) -> Result<ExitCode> {
+    let reports = run_directory(&args.dir)?;
+    if reports.is_empty() {
+        bail!("{}: no case files (NAME.json) found", args.dir.display());
+    }
+    println!(
+        "{:<32} {:<8} {:>14} {:>14} {:>6}  result",
+        "case", "ctrl", "max pos [m]", "max head [rad]", "step"
+    );
+    let mut failed = 0;
+    for r in &reports {
+        match &r.outcome {
+            Ok(d) => {
+                let verdict = if d.passes() { "ok" } else { "MISMATCH" };
+                println!(
+                    "{:<32} {:<8} {:>14.3e} {:>14.3e} {:>6}  {verdict}",
+                    r.case,
+                    r.controller.name(),
+                    d.max_position,
+                    d.max_heading,
+                    d.worst_step
+                );
+            }
+            Err(e) => println!(
+                "{:<32} {:<8} {:>14} {:>14} {:>6}  ERROR: {e}",
+                r.case,
+                r.controller.name(),
+                "-",
+                "-",
+                "-"
+            ),
+        }
+        if !r.passes() {
+            failed += 1;
+        }
+    }
+    println!(
+        "{} of {} case/controller pairs within {POSITION_TOLERANCE:e} m and {HEADING_TOLERANCE:e} rad",
+        reports.len() - failed,
+        reports.len()
+    );
+    Ok(if failed == 0 {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    })
+}
