@@ -246,11 +246,11 @@ mod tests {
         let d = DynamicBicycle::default();
         let mut s = cruising(8.0, 0.1);
         for _ in 0..200 {
-            let cmd = Command::new(if s.vx > 0.0 { -3.0 } else { 0.0 }, 0.0);
+            let cmd = Command::new((-2.0 * s.vx).max(-3.0), 0.0);
             s = d.propagate(&s, cmd, DT);
             assert!(s.is_finite());
         }
-        assert!(s.vx.abs() < 0.5, "{}", s.vx);
+        assert!(s.vx.abs() < 0.05, "{}", s.vx);
         assert!(s.yaw_rate.abs() < 0.2 && s.vy.abs() < 0.2);
     }
 

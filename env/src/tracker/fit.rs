@@ -171,7 +171,7 @@ mod tests {
     fn poses_from(v: impl Fn(f64) -> f64, kappa: f64, n: usize, dt: f64) -> Vec<Pose> {
         // Integrate exactly-known motion: speed v(t), constant curvature.
         let mut p = vec![Pose::default()];
-        let (mut x, mut y, mut th) = (0.0, 0.0, 0.0);
+        let (mut x, mut y, mut th) = (0.0f64, 0.0f64, 0.0f64);
         for k in 0..n {
             let sp = v(k as f64 * dt);
             x += sp * th.cos() * dt;

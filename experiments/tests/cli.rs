@@ -1,0 +1,188 @@
+//! The command line on good and bad input: exit codes, messages, no panics.
+
+use serde_json::{json, Value};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn gapsim() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_gapsim"))
+}
+
+fn scratch_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("gapsim-cli-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A valid case: 6 m/s straight line for 3 s, 20 steps.
+fn straight_case() -> Value {
+    let n = 31;
+    let t: Vec<f64> = (0..n).map(|k| k as f64 * 0.1).collect();
+    let x: Vec<f64> = t.iter().map(|t| 6.0 * t).collect();
+    let zeros = vec![0.0; n];
+    let six = vec![6.0; n];
+    json!({
+        "format": "gapsim-tracker-case/1", "name": "straight", "dt": 0.1, "steps": 20, "horizon_s": 8.0,
+        "initial_state": {"t": 0.0, "x": 0.0, "y": 0.3, "heading": 0.0, "vx": 6.0, "vy": 0.0, "ax": 0.0, "ay": 0.0,
+                          "steering_angle": 0.0, "steering_rate": 0.0, "yaw_rate": 0.0, "yaw_accel": 0.0},
+        "reference": {"t": t, "x": x, "y": zeros, "heading": zeros, "vx": six, "vy": zeros, "ax": zeros,
+                      "ay": zeros, "steering_angle": zeros}
+    })
+}
+
+fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+/// Runs `gapsim track` on `text` and returns (success, stderr).
+fn track_text(dir: &Path, text: &str) -> (bool, String) {
+    let p = write(dir, "case.json", text);
+    let out = gapsim()
+        .args(["track", p.to_str().unwrap(), "--controller", "lqr"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(!stderr.contains("panicked"), "panic: {stderr}");
+    (out.status.success(), stderr)
+}
+
+#[test]
+fn track_writes_a_result_in_the_expected_format() {
+    let d = scratch_dir("ok");
+    let p = write(&d, "case.json", &straight_case().to_string());
+    for controller in ["lqr", "ilqr", "perfect"] {
+        let out_path = d.join(format!("{controller}.json"));
+        let status = gapsim()
+            .args(["track", p.to_str().unwrap(), "--controller", controller, "--out"])
+            .arg(&out_path)
+            .status()
+            .unwrap();
+        assert!(status.success());
+        let r: Value = serde_json::from_str(&std::fs::read_to_string(&out_path).unwrap()).unwrap();
+        assert_eq!(r["format"], "gapsim-tracker-result/1");
+        assert_eq!(r["controller"], controller);
+        let y = r["states"]["y"].as_array().unwrap();
+        assert_eq!(y.len(), 21);
+        // starts 0.3 m off the line; every controller reduces the offset
+        let last = y.last().unwrap().as_f64().unwrap().abs();
+        assert!(last < 0.3, "{controller}: {last}");
+    }
+}
+
+#[test]
+fn dynamic_model_and_actuator_options_run() {
+    let d = scratch_dir("dyn");
+    let p = write(&d, "case.json", &straight_case().to_string());
+    let out = gapsim()
+        .args(["track", p.to_str().unwrap(), "--controller", "lqr", "--vehicle-model", "dynamic"])
+        .args(["--actuator-delay", "2", "--max-accel", "2.0", "--max-steering-rate", "0.5"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let r: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(r["states"]["x"].as_array().unwrap().len(), 21);
+}
+
+#[test]
+fn malformed_case_names_the_missing_field() {
+    let d = scratch_dir("missing");
+    let mut c = straight_case();
+    c["reference"].as_object_mut().unwrap().remove("heading");
+    let (ok, err) = track_text(&d, &c.to_string());
+    assert!(!ok);
+    assert!(err.contains("heading"), "{err}");
+    let (ok, err) = track_text(&d, "{ not json");
+    assert!(!ok);
+    assert!(err.contains("case.json"), "{err}");
+}
+
+#[test]
+fn nan_values_name_the_field_and_index() {
+    let d = scratch_dir("nan");
+    let text = straight_case()
+        .to_string()
+        .replacen("\"x\":[0.0,0.6000000000000001", "\"x\":[0.0,NaN", 1);
+    assert!(text.contains("NaN"), "fixture did not get its NaN");
+    let (ok, err) = track_text(&d, &text);
+    assert!(!ok);
+    assert!(err.contains("reference.x[1]") && err.contains("finite"), "{err}");
+    let mut c = straight_case();
+    c["initial_state"]["vx"] = Value::Null;
+    let (ok, err) = track_text(&d, &c.to_string());
+    assert!(!ok);
+    assert!(err.contains("initial_state.vx"), "{err}");
+}
+
+#[test]
+fn non_increasing_timestamps_are_rejected() {
+    let d = scratch_dir("time");
+    let mut c = straight_case();
+    c["reference"]["t"][5] = json!(0.3);
+    let (ok, err) = track_text(&d, &c.to_string());
+    assert!(!ok);
+    assert!(err.contains("reference.t[5]") && err.contains("increase"), "{err}");
+}
+
+#[test]
+fn reference_must_cover_the_current_time_and_all_steps() {
+    let d = scratch_dir("cover");
+    let mut c = straight_case();
+    c["initial_state"]["t"] = json!(-0.5);
+    let (ok, err) = track_text(&d, &c.to_string());
+    assert!(!ok);
+    assert!(err.contains("reference.t[0]") && err.contains("cover"), "{err}");
+    let mut c = straight_case();
+    c["steps"] = json!(40);
+    let (ok, err) = track_text(&d, &c.to_string());
+    assert!(!ok);
+    assert!(err.contains("steps") && err.contains("ends at 3 s"), "{err}");
+}
+
+#[test]
+fn unknown_names_are_rejected() {
+    let d = scratch_dir("names");
+    let p = write(&d, "case.json", &straight_case().to_string());
+    let out = gapsim()
+        .args(["track", p.to_str().unwrap(), "--controller", "pid"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("unknown --controller 'pid'"));
+    let out = gapsim()
+        .args(["track", p.to_str().unwrap(), "--controller", "lqr", "--vehicle-model", "truck"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--vehicle-model 'truck'"));
+    let out = gapsim()
+        .args(["track", "/nonexistent/case.json", "--controller", "lqr"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/case.json"));
+}
+
+#[test]
+fn conformance_fails_on_a_mismatch() {
+    let d = scratch_dir("mismatch");
+    write(&d, "straight.json", &straight_case().to_string());
+    // Produce the true result, then shift one step by 1 mm: must be reported as a mismatch.
+    let out = gapsim()
+        .args(["track", d.join("straight.json").to_str().unwrap(), "--controller", "lqr"])
+        .output()
+        .unwrap();
+    let mut r: Value = serde_json::from_slice(&out.stdout).unwrap();
+    write(&d, "straight.lqr.expected.json", &r.to_string());
+    let ok = gapsim().args(["conformance", d.to_str().unwrap()]).output().unwrap();
+    assert!(ok.status.success(), "{}", String::from_utf8_lossy(&ok.stdout));
+    let x7 = r["states"]["x"][7].as_f64().unwrap();
+    r["states"]["x"][7] = json!(x7 + 1e-3);
+    write(&d, "straight.lqr.expected.json", &r.to_string());
+    let bad = gapsim().args(["conformance", d.to_str().unwrap()]).output().unwrap();
+    assert!(!bad.status.success());
+    let stdout = String::from_utf8_lossy(&bad.stdout);
+    assert!(stdout.contains("MISMATCH") && stdout.contains("0 of 1"), "{stdout}");
+}
