@@ -20,7 +20,11 @@ fn shared_conformance() -> PathBuf {
 #[test]
 fn nuplan_conformance_cases_pass_for_every_controller() {
     let reports = run_directory(&shared_conformance()).expect("conformance folder readable");
-    assert!(reports.len() >= 15, "expected at least 5 cases x 3 controllers, got {}", reports.len());
+    assert!(
+        reports.len() >= 15,
+        "expected at least 5 cases x 3 controllers, got {}",
+        reports.len()
+    );
     let failures: Vec<String> = reports
         .iter()
         .filter(|r| !r.passes())

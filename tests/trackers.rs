@@ -1,8 +1,8 @@
 //! Tracker behaviour from the spec, on trajectories built here: convergence from initial
 //! offsets, the stopping branch, log replay with perfect tracking reproducing the log.
 
-use gapsim::env::dynamics::{Command, KinematicBicycle, MotionModel, VehicleModel};
 use gapsim::env::dynamics::ActuatorConfig;
+use gapsim::env::dynamics::{Command, KinematicBicycle, MotionModel, VehicleModel};
 use gapsim::env::state::EgoState;
 use gapsim::env::tracker::{ControllerKind, LqrTracker, Tracker};
 use gapsim::env::trajectory::Trajectory;
@@ -35,8 +35,15 @@ fn log(v: f64, kappa: f64, seconds: f64) -> Vec<EgoState> {
 }
 
 /// Closed loop of log replay (8 s horizon) + a controller, as the simulator runs it.
-fn closed_loop(kind: ControllerKind, log: &[EgoState], start: EgoState, steps: usize) -> Vec<EgoState> {
-    let mut c = kind.build(VehicleModel::default(), ActuatorConfig::default()).unwrap();
+fn closed_loop(
+    kind: ControllerKind,
+    log: &[EgoState],
+    start: EgoState,
+    steps: usize,
+) -> Vec<EgoState> {
+    let mut c = kind
+        .build(VehicleModel::default(), ActuatorConfig::default())
+        .unwrap();
     c.reset(&start);
     let mut traj = Trajectory::default();
     let mut s = start;
@@ -58,7 +65,11 @@ fn cross_track_error(s: &EgoState, log: &[EgoState]) -> f64 {
             let (ax, ay, bx, by) = (w[0].x, w[0].y, w[1].x, w[1].y);
             let (dx, dy) = (bx - ax, by - ay);
             let len2 = dx * dx + dy * dy;
-            let u = if len2 > 0.0 { (((s.x - ax) * dx + (s.y - ay) * dy) / len2).clamp(0.0, 1.0) } else { 0.0 };
+            let u = if len2 > 0.0 {
+                (((s.x - ax) * dx + (s.y - ay) * dy) / len2).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
             (s.x - ax - u * dx).hypot(s.y - ay - u * dy)
         })
         .fold(f64::INFINITY, f64::min)
@@ -78,7 +89,10 @@ fn perfect_tracking_replays_the_log_exactly() {
 fn lqr_stopping_branch_is_a_p_controller() {
     // Standing reference, ego creeping at 0.1 m/s: a = -0.5 (0.1 - 0), no steering.
     let l = log(0.0, 0.0, 10.0);
-    let ego = EgoState { vx: 0.1, ..Default::default() };
+    let ego = EgoState {
+        vx: 0.1,
+        ..Default::default()
+    };
     let traj = Trajectory::new(l[..81].to_vec()).unwrap();
     let c = LqrTracker::default().track(0, DT, &ego, &traj).unwrap();
     assert!((c.accel + 0.05).abs() < 1e-12, "{c:?}");
@@ -89,7 +103,10 @@ fn lqr_stopping_branch_is_a_p_controller() {
 fn lqr_longitudinal_gain_is_ten_elevenths() {
     // Reference at 10 m/s, ego at 8 m/s on the line: a = 10/11 (v_ref - v0).
     let l = log(10.0, 0.0, 10.0);
-    let ego = EgoState { vx: 8.0, ..Default::default() };
+    let ego = EgoState {
+        vx: 8.0,
+        ..Default::default()
+    };
     let traj = Trajectory::new(l[..81].to_vec()).unwrap();
     let c = LqrTracker::default().track(0, DT, &ego, &traj).unwrap();
     assert!((c.accel - 10.0 / 11.0 * 2.0).abs() < 1e-6, "{c:?}");
@@ -99,7 +116,10 @@ fn lqr_longitudinal_gain_is_ten_elevenths() {
 #[test]
 fn zero_command_keeps_a_straight_course() {
     let m = KinematicBicycle::default();
-    let mut s = EgoState { vx: 12.0, ..Default::default() };
+    let mut s = EgoState {
+        vx: 12.0,
+        ..Default::default()
+    };
     for _ in 0..50 {
         s = m.propagate(&s, Command::default(), DT);
     }

@@ -46,19 +46,37 @@ fn benches(c: &mut Criterion) {
     let state = ego();
     let kin = KinematicBicycle::default();
     c.bench_function("kinematic_bicycle_step", |b| {
-        b.iter(|| kin.propagate(black_box(&state), black_box(Command::new(0.5, 0.1)), 100_000))
+        b.iter(|| {
+            kin.propagate(
+                black_box(&state),
+                black_box(Command::new(0.5, 0.1)),
+                100_000,
+            )
+        })
     });
     let dynm = DynamicBicycle::default();
     c.bench_function("dynamic_bicycle_step", |b| {
-        b.iter(|| dynm.propagate(black_box(&state), black_box(Command::new(0.5, 0.1)), 100_000))
+        b.iter(|| {
+            dynm.propagate(
+                black_box(&state),
+                black_box(Command::new(0.5, 0.1)),
+                100_000,
+            )
+        })
     });
     let mut lqr = LqrTracker::default();
     c.bench_function("lqr_track_81_poses", |b| {
-        b.iter(|| lqr.track(0, 100_000, black_box(&state), black_box(&traj)).unwrap())
+        b.iter(|| {
+            lqr.track(0, 100_000, black_box(&state), black_box(&traj))
+                .unwrap()
+        })
     });
     let mut ilqr = IlqrTracker::default();
     c.bench_function("ilqr_track_81_poses", |b| {
-        b.iter(|| ilqr.track(0, 100_000, black_box(&state), black_box(&traj)).unwrap())
+        b.iter(|| {
+            ilqr.track(0, 100_000, black_box(&state), black_box(&traj))
+                .unwrap()
+        })
     });
 }
 

@@ -191,7 +191,10 @@ impl Fields<'_> {
     fn finite(&self, field: &str, v: Option<f64>) -> Result<f64, CaseError> {
         match v {
             Some(x) if x.is_finite() => Ok(x),
-            _ => Err(self.err(field, "must be a finite number (found NaN, Infinity or null)")),
+            _ => Err(self.err(
+                field,
+                "must be a finite number (found NaN, Infinity or null)",
+            )),
         }
     }
 
@@ -547,9 +550,14 @@ pub fn run_directory(dir: &Path) -> Result<Vec<CaseReport>, CaseError> {
                 Ok(case) => TrackingResult::load(&expected_path)
                     .map_err(|e| e.to_string())
                     .and_then(|expected| {
-                        case.run(&path, kind, VehicleModel::default(), ActuatorConfig::default())
-                            .map_err(|e| e.to_string())
-                            .and_then(|states| compare(&states, &expected))
+                        case.run(
+                            &path,
+                            kind,
+                            VehicleModel::default(),
+                            ActuatorConfig::default(),
+                        )
+                        .map_err(|e| e.to_string())
+                        .and_then(|states| compare(&states, &expected))
                     }),
             };
             reports.push(CaseReport {

@@ -55,8 +55,10 @@ pub struct Trajectory {
 impl Trajectory {
     /// Builds a trajectory, validating it (>= 2 states, increasing times, finite values).
     pub fn new(states: Vec<EgoState>) -> Result<Self, TrajectoryError> {
-        let mut t = Self::default();
-        t.states = states;
+        let mut t = Self {
+            states,
+            ..Self::default()
+        };
         t.rebuild()?;
         Ok(t)
     }
@@ -226,8 +228,11 @@ mod tests {
 
     #[test]
     fn heading_interpolates_across_the_wrap() {
-        let t = Trajectory::new(vec![st(0, 0.0, PI - 0.1, 1.0), st(100_000, 1.0, -PI + 0.1, 1.0)])
-            .unwrap();
+        let t = Trajectory::new(vec![
+            st(0, 0.0, PI - 0.1, 1.0),
+            st(100_000, 1.0, -PI + 0.1, 1.0),
+        ])
+        .unwrap();
         let h = t.pose_at(50_000).unwrap().heading;
         assert!((h.abs() - PI).abs() < 1e-12, "{h}");
         let q = t.pose_at(25_000).unwrap().heading;
@@ -249,8 +254,14 @@ mod tests {
             Err(TrajectoryError::NonFinite { index: 1 })
         ));
         let t = Trajectory::new(vec![st(0, 0.0, 0.0, 0.0), st(10, 1.0, 0.0, 0.0)]).unwrap();
-        assert!(matches!(t.state_at(11), Err(TrajectoryError::OutOfRange { .. })));
-        assert!(matches!(t.state_at(-1), Err(TrajectoryError::OutOfRange { .. })));
+        assert!(matches!(
+            t.state_at(11),
+            Err(TrajectoryError::OutOfRange { .. })
+        ));
+        assert!(matches!(
+            t.state_at(-1),
+            Err(TrajectoryError::OutOfRange { .. })
+        ));
     }
 
     proptest! {

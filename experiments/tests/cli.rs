@@ -56,7 +56,13 @@ fn track_writes_a_result_in_the_expected_format() {
     for controller in ["lqr", "ilqr", "perfect"] {
         let out_path = d.join(format!("{controller}.json"));
         let status = gapsim()
-            .args(["track", p.to_str().unwrap(), "--controller", controller, "--out"])
+            .args([
+                "track",
+                p.to_str().unwrap(),
+                "--controller",
+                controller,
+                "--out",
+            ])
             .arg(&out_path)
             .status()
             .unwrap();
@@ -77,11 +83,29 @@ fn dynamic_model_and_actuator_options_run() {
     let d = scratch_dir("dyn");
     let p = write(&d, "case.json", &straight_case().to_string());
     let out = gapsim()
-        .args(["track", p.to_str().unwrap(), "--controller", "lqr", "--vehicle-model", "dynamic"])
-        .args(["--actuator-delay", "2", "--max-accel", "2.0", "--max-steering-rate", "0.5"])
+        .args([
+            "track",
+            p.to_str().unwrap(),
+            "--controller",
+            "lqr",
+            "--vehicle-model",
+            "dynamic",
+        ])
+        .args([
+            "--actuator-delay",
+            "2",
+            "--max-accel",
+            "2.0",
+            "--max-steering-rate",
+            "0.5",
+        ])
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let r: Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(r["states"]["x"].as_array().unwrap().len(), 21);
 }
@@ -102,13 +126,17 @@ fn malformed_case_names_the_missing_field() {
 #[test]
 fn nan_values_name_the_field_and_index() {
     let d = scratch_dir("nan");
-    let text = straight_case()
-        .to_string()
-        .replacen("\"x\":[0.0,0.6000000000000001", "\"x\":[0.0,NaN", 1);
+    let text =
+        straight_case()
+            .to_string()
+            .replacen("\"x\":[0.0,0.6000000000000001", "\"x\":[0.0,NaN", 1);
     assert!(text.contains("NaN"), "fixture did not get its NaN");
     let (ok, err) = track_text(&d, &text);
     assert!(!ok);
-    assert!(err.contains("reference.x[1]") && err.contains("finite"), "{err}");
+    assert!(
+        err.contains("reference.x[1]") && err.contains("finite"),
+        "{err}"
+    );
     let mut c = straight_case();
     c["initial_state"]["vx"] = Value::Null;
     let (ok, err) = track_text(&d, &c.to_string());
@@ -123,7 +151,10 @@ fn non_increasing_timestamps_are_rejected() {
     c["reference"]["t"][5] = json!(0.3);
     let (ok, err) = track_text(&d, &c.to_string());
     assert!(!ok);
-    assert!(err.contains("reference.t[5]") && err.contains("increase"), "{err}");
+    assert!(
+        err.contains("reference.t[5]") && err.contains("increase"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -133,12 +164,18 @@ fn reference_must_cover_the_current_time_and_all_steps() {
     c["initial_state"]["t"] = json!(-0.5);
     let (ok, err) = track_text(&d, &c.to_string());
     assert!(!ok);
-    assert!(err.contains("reference.t[0]") && err.contains("cover"), "{err}");
+    assert!(
+        err.contains("reference.t[0]") && err.contains("cover"),
+        "{err}"
+    );
     let mut c = straight_case();
     c["steps"] = json!(40);
     let (ok, err) = track_text(&d, &c.to_string());
     assert!(!ok);
-    assert!(err.contains("steps") && err.contains("ends at 3 s"), "{err}");
+    assert!(
+        err.contains("steps") && err.contains("ends at 3 s"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -152,7 +189,14 @@ fn unknown_names_are_rejected() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("unknown --controller 'pid'"));
     let out = gapsim()
-        .args(["track", p.to_str().unwrap(), "--controller", "lqr", "--vehicle-model", "truck"])
+        .args([
+            "track",
+            p.to_str().unwrap(),
+            "--controller",
+            "lqr",
+            "--vehicle-model",
+            "truck",
+        ])
         .output()
         .unwrap();
     assert!(!out.status.success());
@@ -171,18 +215,36 @@ fn conformance_fails_on_a_mismatch() {
     write(&d, "straight.json", &straight_case().to_string());
     // Produce the true result, then shift one step by 1 mm: must be reported as a mismatch.
     let out = gapsim()
-        .args(["track", d.join("straight.json").to_str().unwrap(), "--controller", "lqr"])
+        .args([
+            "track",
+            d.join("straight.json").to_str().unwrap(),
+            "--controller",
+            "lqr",
+        ])
         .output()
         .unwrap();
     let mut r: Value = serde_json::from_slice(&out.stdout).unwrap();
     write(&d, "straight.lqr.expected.json", &r.to_string());
-    let ok = gapsim().args(["conformance", d.to_str().unwrap()]).output().unwrap();
-    assert!(ok.status.success(), "{}", String::from_utf8_lossy(&ok.stdout));
+    let ok = gapsim()
+        .args(["conformance", d.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stdout)
+    );
     let x7 = r["states"]["x"][7].as_f64().unwrap();
     r["states"]["x"][7] = json!(x7 + 1e-3);
     write(&d, "straight.lqr.expected.json", &r.to_string());
-    let bad = gapsim().args(["conformance", d.to_str().unwrap()]).output().unwrap();
+    let bad = gapsim()
+        .args(["conformance", d.to_str().unwrap()])
+        .output()
+        .unwrap();
     assert!(!bad.status.success());
     let stdout = String::from_utf8_lossy(&bad.stdout);
-    assert!(stdout.contains("MISMATCH") && stdout.contains("0 of 1"), "{stdout}");
+    assert!(
+        stdout.contains("MISMATCH") && stdout.contains("0 of 1"),
+        "{stdout}"
+    );
 }

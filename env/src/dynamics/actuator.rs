@@ -46,8 +46,18 @@ impl ActuatorConfig {
             }),
             _ => Ok(()),
         };
-        check("min_accel", self.min_accel, |v| v < 0.0, "a negative number")?;
-        check("max_accel", self.max_accel, |v| v > 0.0, "a positive number")?;
+        check(
+            "min_accel",
+            self.min_accel,
+            |v| v < 0.0,
+            "a negative number",
+        )?;
+        check(
+            "max_accel",
+            self.max_accel,
+            |v| v > 0.0,
+            "a positive number",
+        )?;
         check(
             "max_steering_rate",
             self.max_steering_rate,
@@ -132,7 +142,9 @@ mod tests {
             ax: 0.5,
             ..Default::default()
         });
-        let out: Vec<f64> = (1..=4).map(|i| a.apply(Command::new(i as f64, 0.0)).accel).collect();
+        let out: Vec<f64> = (1..=4)
+            .map(|i| a.apply(Command::new(i as f64, 0.0)).accel)
+            .collect();
         assert_eq!(out, vec![0.5, 0.5, 1.0, 2.0]);
     }
 

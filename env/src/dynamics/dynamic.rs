@@ -166,7 +166,8 @@ impl MotionModel for DynamicBicycle {
             vx += accel_f * h;
             vy += vy_dot * h;
             w += w_dot * h;
-            delta = (delta + steering_rate_f * h).clamp(-p.max_steering_angle, p.max_steering_angle);
+            delta =
+                (delta + steering_rate_f * h).clamp(-p.max_steering_angle, p.max_steering_angle);
         }
         let vy_rear = vy - lr * w;
         EgoState {
@@ -224,7 +225,11 @@ mod tests {
         let s = run(&m, cruising(v, delta), Command::default(), 100);
         let k = m.params.understeer_gradient();
         let expect = v * delta / (m.params.wheel_base + k * v * v);
-        assert!((s.yaw_rate - expect).abs() / expect < 0.02, "{} vs {expect}", s.yaw_rate);
+        assert!(
+            (s.yaw_rate - expect).abs() / expect < 0.02,
+            "{} vs {expect}",
+            s.yaw_rate
+        );
         // understeer: less yaw than the kinematic bicycle
         assert!(s.yaw_rate < v * delta.tan() / m.params.wheel_base);
         assert!((s.ay - v * s.yaw_rate).abs() < 0.05 * s.ay.abs());
@@ -237,7 +242,12 @@ mod tests {
         let s0 = cruising(1.0, 0.2);
         let sd = run(&d, s0, Command::default(), 30);
         let sk = run(&k, s0, Command::default(), 30);
-        assert!((sd.yaw_rate - sk.yaw_rate).abs() < 1e-6, "{} {}", sd.yaw_rate, sk.yaw_rate);
+        assert!(
+            (sd.yaw_rate - sk.yaw_rate).abs() < 1e-6,
+            "{} {}",
+            sd.yaw_rate,
+            sk.yaw_rate
+        );
         assert!((sd.x - sk.x).hypot(sd.y - sk.y) < 0.1);
     }
 

@@ -63,8 +63,8 @@ pub(super) fn filter_command(
 ) -> (f64, f64) {
     let ideal_steering = dt * command.steering_rate + steering_angle;
     let accel_f = dt / (dt + accel_time_constant) * (command.accel - accel) + accel;
-    let steering_f = dt / (dt + steering_time_constant) * (ideal_steering - steering_angle)
-        + steering_angle;
+    let steering_f =
+        dt / (dt + steering_time_constant) * (ideal_steering - steering_angle) + steering_angle;
     (accel_f, (steering_f - steering_angle) / dt)
 }
 
@@ -149,7 +149,10 @@ mod tests {
     #[test]
     fn initial_lateral_velocity_is_dropped() {
         let m = KinematicBicycle::default();
-        let s0 = EgoState { vy: 1.0, ..moving(5.0, 0.0) };
+        let s0 = EgoState {
+            vy: 1.0,
+            ..moving(5.0, 0.0)
+        };
         assert_eq!(m.propagate(&s0, Command::default(), DT).vy, 0.0);
     }
 
@@ -179,7 +182,7 @@ mod tests {
         }
 
         #[test]
-        fn heading_stays_wrapped(v in 0.0f64..30.0, steer in -1.0f64..1.0, heading in -3.14159f64..3.14159) {
+        fn heading_stays_wrapped(v in 0.0f64..30.0, steer in -1.0f64..1.0, heading in -std::f64::consts::PI..std::f64::consts::PI) {
             let m = KinematicBicycle::default();
             let s1 = m.propagate(&EgoState { heading, ..moving(v, steer) }, Command::default(), DT);
             prop_assert!((-std::f64::consts::PI..std::f64::consts::PI).contains(&s1.heading));

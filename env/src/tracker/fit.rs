@@ -120,7 +120,12 @@ struct BandScratch {
 
 impl BandScratch {
     fn reset(&mut self, m: usize) {
-        for v in [&mut self.diag, &mut self.off1, &mut self.off2, &mut self.rhs] {
+        for v in [
+            &mut self.diag,
+            &mut self.off1,
+            &mut self.off2,
+            &mut self.rhs,
+        ] {
             v.clear();
             v.resize(m, 0.0);
         }
@@ -245,29 +250,19 @@ mod tests {
                 }
             }
         }
-        // Gaussian elimination.
-        let mut a = ata.clone();
-        let mut b = aty.clone();
-        for c in 0..m {
-            let p = (c..m).max_by(|&i, &j| a[i][c].abs().total_cmp(&a[j][c].abs())).unwrap();
-            a.swap(c, p);
-            b.swap(c, p);
-            for r in c + 1..m {
-                let f = a[r][c] / a[c][c];
-                for k in c..m {
-                    a[r][k] -= f * a[c][k];
-                }
-                b[r] -= f * b[c];
-            }
-        }
-        let mut z = vec![0.0; m];
-        for r in (0..m).rev() {
-            z[r] = (b[r] - (r + 1..m).map(|k| a[r][k] * z[k]).sum::<f64>()) / a[r][r];
-        }
+        let z = nalgebra::DMatrix::from_fn(m, m, |i, j| ata[i][j])
+            .lu()
+            .solve(&nalgebra::DVector::from_vec(aty))
+            .unwrap();
         let mut f = ProfileFit::default();
         f.fit(&poses, dt, FitPenalties::default());
-        assert!((f.velocity[0] - z[0]).abs() < 1e-8, "{} {}", f.velocity[0], z[0]);
-        for (a_band, a_dense) in f.acceleration.iter().zip(&z[1..]) {
+        assert!(
+            (f.velocity[0] - z[0]).abs() < 1e-8,
+            "{} {}",
+            f.velocity[0],
+            z[0]
+        );
+        for (a_band, a_dense) in f.acceleration.iter().zip(z.iter().skip(1)) {
             assert!((a_band - a_dense).abs() < 1e-6, "{a_band} {a_dense}");
         }
     }

@@ -8,7 +8,7 @@
 //! fits of the reference poses with feedback on the first input.
 
 use super::fit::{FitPenalties, ProfileFit};
-use super::{TrackError, Tracker};
+use super::{require_positive, TrackError, Tracker};
 use crate::dynamics::Command;
 use crate::geometry::{wrap_angle, Pose};
 use crate::state::EgoState;
@@ -96,6 +96,8 @@ impl Default for IlqrParams {
             max_iterations: 20,
             convergence_threshold: 1e-6,
             max_acceleration: 3.0,
+            // nuPlan's value (7.6e-7 below pi/3), kept for conformance.
+            #[allow(clippy::approx_constant)]
             max_steering_angle: 1.047197,
             max_steering_rate: 0.5,
             min_velocity_linearization: 0.01,
@@ -128,25 +130,17 @@ pub struct IlqrTracker {
 impl IlqrTracker {
     /// A tracker with the given parameters.
     pub fn new(params: IlqrParams) -> Result<Self, TrackError> {
-        let positive = |name: &'static str, value: f64| {
-            if value > 0.0 && value.is_finite() {
-                Ok(())
-            } else {
-                Err(TrackError::BadParameter {
-                    name,
-                    value,
-                    expected: "a positive finite number",
-                })
-            }
-        };
-        positive("discretization_time", params.discretization_time)?;
-        positive("n_horizon", params.n_horizon as f64)?;
-        positive("max_iterations", params.max_iterations as f64)?;
-        positive("max_acceleration", params.max_acceleration)?;
-        positive("max_steering_rate", params.max_steering_rate)?;
-        positive("min_velocity_linearization", params.min_velocity_linearization)?;
-        positive("wheel_base", params.wheel_base)?;
-        positive("max_steering_angle", params.max_steering_angle)?;
+        require_positive("discretization_time", params.discretization_time)?;
+        require_positive("n_horizon", params.n_horizon as f64)?;
+        require_positive("max_iterations", params.max_iterations as f64)?;
+        require_positive("max_acceleration", params.max_acceleration)?;
+        require_positive("max_steering_rate", params.max_steering_rate)?;
+        require_positive(
+            "min_velocity_linearization",
+            params.min_velocity_linearization,
+        )?;
+        require_positive("wheel_base", params.wheel_base)?;
+        require_positive("max_steering_angle", params.max_steering_angle)?;
         if params.max_steering_angle >= std::f64::consts::FRAC_PI_2 {
             return Err(TrackError::BadParameter {
                 name: "max_steering_angle",
@@ -155,10 +149,10 @@ impl IlqrTracker {
             });
         }
         for (i, &v) in params.input_cost.iter().enumerate() {
-            positive(["input_cost[0]", "input_cost[1]"][i], v)?;
+            require_positive(["input_cost[0]", "input_cost[1]"][i], v)?;
         }
         for &v in params.state_cost.iter() {
-            if !(v >= 0.0) {
+            if v.is_nan() || v < 0.0 {
                 return Err(TrackError::BadParameter {
                     name: "state_cost",
                     value: v,
@@ -166,8 +160,12 @@ impl IlqrTracker {
                 });
             }
         }
-        for &v in params.state_trust_region.iter().chain(&params.input_trust_region) {
-            positive("trust_region", v)?;
+        for &v in params
+            .state_trust_region
+            .iter()
+            .chain(&params.input_trust_region)
+        {
+            require_positive("trust_region", v)?;
         }
         let dt = params.discretization_time;
         let mut b = M52::zeros();
@@ -339,8 +337,8 @@ impl IlqrTracker {
         let y_error = cur[1] - rf[1];
         let heading_error = wrap_angle(cur[2] - rf[2]);
         let lateral_error = -x_error * rf[2].sin() + y_error * rf[2].cos();
-        let steer_fb =
-            -w.k_lateral_error * (lateral_error + w.lookahead_distance_lateral_error * heading_error);
+        let steer_fb = -w.k_lateral_error
+            * (lateral_error + w.lookahead_distance_lateral_error * heading_error);
         let steer_desired = steer_fb + steer_ref;
         let rate_fb = -w.k_steering_angle_error_feedback * (z0[4] - steer_desired);
         self.inputs[0][0] += accel_fb;
@@ -370,7 +368,13 @@ impl Tracker for IlqrTracker {
     ) -> Result<Command, TrackError> {
         trajectory.check_covers(current_us)?;
         let p = self.params;
-        let z0 = V5::new(state.x, state.y, state.heading, state.vx, state.steering_angle);
+        let z0 = V5::new(
+            state.x,
+            state.y,
+            state.heading,
+            state.vx,
+            state.steering_angle,
+        );
 
         self.reference.clear();
         for k in 0..=p.n_horizon {

@@ -2,7 +2,7 @@
 //! a lumped horizon, on reference profiles fitted to the whole planned trajectory.
 
 use super::fit::{FitPenalties, ProfileFit};
-use super::{resample_poses, TrackError, Tracker};
+use super::{require_positive, resample_poses, TrackError, Tracker};
 use crate::dynamics::Command;
 use crate::geometry::{wrap_angle, Pose};
 use crate::state::{us_to_s, EgoState};
@@ -66,26 +66,11 @@ pub struct LqrTracker {
 impl LqrTracker {
     /// A tracker with the given parameters.
     pub fn new(params: LqrParams) -> Result<Self, TrackError> {
-        let bad = |name: &'static str, value: f64| TrackError::BadParameter {
-            name,
-            value,
-            expected: "a positive finite number",
-        };
-        if !(params.discretization_time > 0.0 && params.discretization_time.is_finite()) {
-            return Err(bad("discretization_time", params.discretization_time));
-        }
-        if params.tracking_horizon == 0 {
-            return Err(bad("tracking_horizon", 0.0));
-        }
-        if !(params.wheel_base > 0.0) {
-            return Err(bad("wheel_base", params.wheel_base));
-        }
-        if !(params.fit.jerk > 0.0) {
-            return Err(bad("jerk_penalty", params.fit.jerk));
-        }
-        if !(params.fit.curvature_rate > 0.0) {
-            return Err(bad("curvature_rate_penalty", params.fit.curvature_rate));
-        }
+        require_positive("discretization_time", params.discretization_time)?;
+        require_positive("tracking_horizon", params.tracking_horizon as f64)?;
+        require_positive("wheel_base", params.wheel_base)?;
+        require_positive("jerk_penalty", params.fit.jerk)?;
+        require_positive("curvature_rate_penalty", params.fit.curvature_rate)?;
         Ok(Self {
             params,
             times_s: Vec::new(),

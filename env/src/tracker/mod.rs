@@ -14,7 +14,9 @@ pub use fit::{FitPenalties, ProfileFit};
 pub use ilqr::{IlqrParams, IlqrTracker, IlqrWarmStartParams};
 pub use lqr::{LqrParams, LqrTracker};
 
-use crate::dynamics::{Actuator, ActuatorConfig, ActuatorError, Command, MotionModel, VehicleModel};
+use crate::dynamics::{
+    Actuator, ActuatorConfig, ActuatorError, Command, MotionModel, VehicleModel,
+};
 use crate::geometry::Pose;
 use crate::state::EgoState;
 use crate::trajectory::{Trajectory, TrajectoryError};
@@ -58,7 +60,9 @@ pub enum TrackError {
     #[error(transparent)]
     Actuator(#[from] ActuatorError),
     /// Perfect tracking reached nuPlan's speed bound.
-    #[error("perfect tracking: speed {speed} m/s at t = {time_s} s is at or above the 50 m/s bound")]
+    #[error(
+        "perfect tracking: speed {speed} m/s at t = {time_s} s is at or above the 50 m/s bound"
+    )]
     TooFast {
         /// Speed [m/s].
         speed: f64,
@@ -151,7 +155,11 @@ impl<T: Tracker, M: MotionModel> TwoStageController<T, M> {
     }
 
     /// A controller with an actuator stage (delay, saturation) before the motion model.
-    pub fn with_actuator(tracker: T, model: M, actuator: ActuatorConfig) -> Result<Self, TrackError> {
+    pub fn with_actuator(
+        tracker: T,
+        model: M,
+        actuator: ActuatorConfig,
+    ) -> Result<Self, TrackError> {
         Ok(Self {
             tracker,
             model,
@@ -265,13 +273,29 @@ pub(crate) fn resample_poses(
     Ok(())
 }
 
+/// Checks that a parameter is a positive finite number.
+pub(crate) fn require_positive(name: &'static str, value: f64) -> Result<(), TrackError> {
+    if value > 0.0 && value.is_finite() {
+        Ok(())
+    } else {
+        Err(TrackError::BadParameter {
+            name,
+            value,
+            expected: "a positive finite number",
+        })
+    }
+}
+
 fn check_command(tracker: &'static str, c: Command) -> Result<Command, TrackError> {
     if c.accel.is_finite() && c.steering_rate.is_finite() {
         Ok(c)
     } else {
         Err(TrackError::Solver {
             tracker,
-            reason: format!("non-finite command (accel {}, steering rate {})", c.accel, c.steering_rate),
+            reason: format!(
+                "non-finite command (accel {}, steering rate {})",
+                c.accel, c.steering_rate
+            ),
         })
     }
 }
