@@ -1,0 +1,65 @@
+//! The per-step hot path allocates nothing once warm: tracker calls and model steps reuse
+//! their buffers. Counted with a global allocator wrapper (this file holds a single test so
+//! that no other test allocates concurrently).
+
+use gapsim::env::dynamics::{Command, DynamicBicycle, KinematicBicycle, MotionModel};
+use gapsim::env::state::EgoState;
+use gapsim::env::tracker::{IlqrTracker, LqrTracker, Tracker};
+use gapsim::env::trajectory::Trajectory;
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+struct Counting;
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn closed_loop_step_allocates_nothing_after_warm_up() {
+    let log: Vec<EgoState> = (0..=200)
+        .map(|k| EgoState {
+            time_us: k * 100_000,
+            x: 8.0 * k as f64 * 0.1,
+            vx: 8.0,
+            ..Default::default()
+        })
+        .collect();
+    let mut traj = Trajectory::default();
+    let mut lqr = LqrTracker::default();
+    let mut ilqr = IlqrTracker::default();
+    let kin = KinematicBicycle::default();
+    let dynm = DynamicBicycle::default();
+    let mut s = EgoState { y: 0.5, vx: 7.0, ..Default::default() };
+    let mut step = |k: usize, s: &mut EgoState| {
+        let now = k as i64 * 100_000;
+        traj.assign(&log[k..k + 81]).unwrap();
+        let a = lqr.track(now, now + 100_000, s, &traj).unwrap();
+        let b = ilqr.track(now, now + 100_000, s, &traj).unwrap();
+        let _ = dynm.propagate(s, b, 100_000);
+        *s = kin.propagate(s, Command::new(a.accel, a.steering_rate), 100_000);
+    };
+    for k in 0..5 {
+        step(k, &mut s);
+    }
+    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    for k in 5..100 {
+        step(k, &mut s);
+    }
+    let after = ALLOCATIONS.load(Ordering::Relaxed);
+    assert_eq!(after - before, 0, "allocations in 95 warm steps");
+}
