@@ -44,7 +44,11 @@ fn closed_loop_step_allocates_nothing_after_warm_up() {
     let mut ilqr = IlqrTracker::default();
     let kin = KinematicBicycle::default();
     let dynm = DynamicBicycle::default();
-    let mut s = EgoState { y: 0.5, vx: 7.0, ..Default::default() };
+    let mut s = EgoState {
+        y: 0.5,
+        vx: 7.0,
+        ..Default::default()
+    };
     let mut step = |k: usize, s: &mut EgoState| {
         let now = k as i64 * 100_000;
         traj.assign(&log[k..k + 81]).unwrap();
