@@ -1,6 +1,16 @@
-//! Planar geometry: angle wrapping and unwrapping as nuPlan (numpy) does them, and SE(2) poses.
+//! Planar geometry: angle wrapping and unwrapping as nuPlan (numpy) does them, SE(2) poses,
+//! polylines with arc length and projection, polygons and oriented boxes.
+
+mod polygon;
+mod polyline;
+
+pub use polygon::{OrientedBox, Polygon};
+pub use polyline::{Polyline, Projection};
 
 use std::f64::consts::PI;
+
+/// A point in the plane [m].
+pub type Point = [f64; 2];
 
 /// Two pi.
 pub const TAU: f64 = 2.0 * PI;

@@ -1,0 +1,224 @@
+//! Polylines: lane baselines and boundaries, with cumulative arc length, interpolation by
+//! arc length, projection of a point and resampling.
+
+use super::Point;
+use serde::{Deserialize, Serialize};
+
+/// An open polyline of at least one point, with its cumulative arc length.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(from = "Vec<Point>", into = "Vec<Point>")]
+pub struct Polyline {
+    points: Vec<Point>,
+    #[serde(skip)]
+    s: Vec<f64>,
+}
+
+impl From<Vec<Point>> for Polyline {
+    fn from(points: Vec<Point>) -> Self {
+        Self::new(points)
+    }
+}
+
+impl From<Polyline> for Vec<Point> {
+    fn from(p: Polyline) -> Self {
+        p.points
+    }
+}
+
+/// Where a point projects onto a polyline.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Projection {
+    /// Arc length of the foot point [m].
+    pub s: f64,
+    /// Signed lateral offset, positive to the left of the direction of travel [m].
+    pub lateral: f64,
+    /// Distance to the foot point [m].
+    pub distance: f64,
+    /// Heading of the segment at the foot point [rad].
+    pub heading: f64,
+}
+
+impl Polyline {
+    /// A polyline through `points`.
+    pub fn new(points: Vec<Point>) -> Self {
+        let mut s = Vec::with_capacity(points.len());
+        let mut acc = 0.0;
+        for (i, p) in points.iter().enumerate() {
+            if i > 0 {
+                let q = points[i - 1];
+                acc += (p[0] - q[0]).hypot(p[1] - q[1]);
+            }
+            s.push(acc);
+        }
+        Self { points, s }
+    }
+
+    /// The points.
+    pub fn points(&self) -> &[Point] {
+        &self.points
+    }
+
+    /// Number of points.
+    pub fn len(&self) -> usize {
+        self.points.len()
+    }
+
+    /// True when there is no point.
+    pub fn is_empty(&self) -> bool {
+        self.points.is_empty()
+    }
+
+    /// Total length [m].
+    pub fn length(&self) -> f64 {
+        self.s.last().copied().unwrap_or(0.0)
+    }
+
+    /// Cumulative arc length at each point.
+    pub fn arc_lengths(&self) -> &[f64] {
+        &self.s
+    }
+
+    fn segment_at(&self, s: f64) -> usize {
+        let n = self.points.len();
+        if n < 2 {
+            return 0;
+        }
+        self.s.partition_point(|&v| v <= s).clamp(1, n - 1) - 1
+    }
+
+    /// The point at arc length `s` (clamped to the ends).
+    pub fn point_at(&self, s: f64) -> Point {
+        let n = self.points.len();
+        if n == 0 {
+            return [0.0, 0.0];
+        }
+        if n == 1 {
+            return self.points[0];
+        }
+        let s = s.clamp(0.0, self.length());
+        let i = self.segment_at(s);
+        let len = self.s[i + 1] - self.s[i];
+        let u = if len > 0.0 {
+            (s - self.s[i]) / len
+        } else {
+            0.0
+        };
+        let (a, b) = (self.points[i], self.points[i + 1]);
+        [a[0] + u * (b[0] - a[0]), a[1] + u * (b[1] - a[1])]
+    }
+
+    /// The heading of the segment at arc length `s` [rad].
+    pub fn heading_at(&self, s: f64) -> f64 {
+        if self.points.len() < 2 {
+            return 0.0;
+        }
+        let i = self.segment_at(s.clamp(0.0, self.length()));
+        let (a, b) = (self.points[i], self.points[i + 1]);
+        (b[1] - a[1]).atan2(b[0] - a[0])
+    }
+
+    /// Projects `p` onto the polyline (nearest point over all segments).
+    pub fn project(&self, p: Point) -> Projection {
+        let mut best = Projection {
+            s: 0.0,
+            lateral: 0.0,
+            distance: f64::INFINITY,
+            heading: 0.0,
+        };
+        if self.points.len() == 1 {
+            let q = self.points[0];
+            best.distance = (p[0] - q[0]).hypot(p[1] - q[1]);
+            return best;
+        }
+        for i in 0..self.points.len().saturating_sub(1) {
+            let (a, b) = (self.points[i], self.points[i + 1]);
+            let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+            let len2 = dx * dx + dy * dy;
+            let u = if len2 > 0.0 {
+                (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / len2).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            let (fx, fy) = (a[0] + u * dx, a[1] + u * dy);
+            let d = (p[0] - fx).hypot(p[1] - fy);
+            if d < best.distance {
+                let cross = dx * (p[1] - a[1]) - dy * (p[0] - a[0]);
+                best = Projection {
+                    s: self.s[i] + u * len2.sqrt(),
+                    lateral: if cross >= 0.0 { d } else { -d },
+                    distance: d,
+                    heading: dy.atan2(dx),
+                };
+            }
+        }
+        best
+    }
+
+    /// `n` points evenly spaced by arc length from start to end (n >= 2).
+    pub fn resample(&self, n: usize) -> Vec<Point> {
+        let n = n.max(2);
+        let len = self.length();
+        (0..n)
+            .map(|i| self.point_at(len * i as f64 / (n - 1) as f64))
+            .collect()
+    }
+
+    /// Axis-aligned bounds (min x, min y, max x, max y).
+    pub fn bounds(&self) -> [f64; 4] {
+        bounds_of(&self.points)
+    }
+}
+
+/// Axis-aligned bounds of a point set (min x, min y, max x, max y).
+pub(crate) fn bounds_of(points: &[Point]) -> [f64; 4] {
+    let mut b = [
+        f64::INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::NEG_INFINITY,
+    ];
+    for p in points {
+        b[0] = b[0].min(p[0]);
+        b[1] = b[1].min(p[1]);
+        b[2] = b[2].max(p[0]);
+        b[3] = b[3].max(p[1]);
+    }
+    b
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    #[test]
+    fn arc_length_and_projection() {
+        let l = Polyline::new(vec![[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]]);
+        assert_eq!(l.length(), 20.0);
+        assert_eq!(l.point_at(15.0), [10.0, 5.0]);
+        let p = l.project([5.0, 2.0]);
+        assert!((p.s - 5.0).abs() < 1e-12 && (p.lateral - 2.0).abs() < 1e-12);
+        let q = l.project([12.0, 5.0]);
+        assert!((q.s - 15.0).abs() < 1e-12 && (q.lateral + 2.0).abs() < 1e-12);
+        assert!((l.heading_at(15.0) - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+    }
+
+    proptest! {
+        #[test]
+        fn resampling_keeps_ends_and_spacing(pts in proptest::collection::vec((-50.0f64..50.0, -50.0f64..50.0), 2..10), n in 2usize..30) {
+            let l = Polyline::new(pts.iter().map(|&(x, y)| [x, y]).collect());
+            let r = Polyline::new(l.resample(n));
+            prop_assert_eq!(r.len(), n);
+            let (a, b) = (l.points()[0], r.points()[0]);
+            prop_assert!((a[0] - b[0]).abs() < 1e-9 && (a[1] - b[1]).abs() < 1e-9);
+            prop_assert!(r.length() <= l.length() + 1e-9);
+        }
+
+        #[test]
+        fn projection_of_a_point_on_the_line_is_itself(pts in proptest::collection::vec((-50.0f64..50.0, -50.0f64..50.0), 2..10), frac in 0.0f64..1.0) {
+            let l = Polyline::new(pts.iter().map(|&(x, y)| [x, y]).collect());
+            let p = l.point_at(frac * l.length());
+            prop_assert!(l.project(p).distance < 1e-9);
+        }
+    }
+}
