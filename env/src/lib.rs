@@ -10,6 +10,9 @@
 pub mod conformance;
 pub mod dynamics;
 pub mod geometry;
+pub mod map;
+pub mod render;
+pub mod scenario;
 pub mod state;
 pub mod tracker;
 pub mod trajectory;

@@ -1,5 +1,6 @@
 //! `gapsim`: the command line of the gapsim workspace.
 
+mod scenarios;
 mod track;
 
 use clap::{Parser, Subcommand};
@@ -19,6 +20,13 @@ enum Command {
     Track(track::TrackArgs),
     /// Run every conformance case of a folder against its expected files.
     Conformance(track::ConformanceArgs),
+    /// Import Waymo Open Motion scenarios (GPUDrive JSON layout).
+    ImportWomd(scenarios::ImportArgs),
+    /// Inspect scenario files.
+    #[command(subcommand)]
+    Scenario(scenarios::ScenarioCommand),
+    /// Draw a scenario top-down (PNG at one time, or a GIF of the whole log).
+    Render(scenarios::RenderArgs),
 }
 
 fn main() -> ExitCode {
@@ -26,6 +34,9 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Track(args) => track::track(args),
         Command::Conformance(args) => track::conformance(args),
+        Command::ImportWomd(args) => scenarios::import(args),
+        Command::Scenario(cmd) => scenarios::scenario(cmd),
+        Command::Render(args) => scenarios::render(args),
     };
     match result {
         Ok(code) => code,

@@ -1,0 +1,174 @@
+//! `gapsim import-womd`, `gapsim scenario info` and `gapsim render`.
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, Subcommand};
+use gapsim_env::render::{render_frame, render_gif, RenderOptions};
+use gapsim_env::scenario::womd::import_womd;
+use gapsim_env::scenario::{load_scenario, load_suite, save_scenario_json, Scenario};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+/// Arguments of `gapsim import-womd`.
+#[derive(Args)]
+pub struct ImportArgs {
+    /// GPUDrive / Waymo Open Motion JSON files.
+    #[arg(required = true)]
+    files: Vec<PathBuf>,
+    /// Folder for the imported scenarios (NAME.json each).
+    #[arg(long, default_value = "scenarios")]
+    out: PathBuf,
+}
+
+/// `gapsim scenario ...`.
+#[derive(Subcommand)]
+pub enum ScenarioCommand {
+    /// Type, length, agent counts and map size of a scenario (or of each scenario of a suite).
+    Info {
+        /// A scenario JSON file or a binary suite.
+        file: PathBuf,
+    },
+}
+
+/// Arguments of `gapsim render`.
+#[derive(Args)]
+pub struct RenderArgs {
+    /// A scenario JSON file.
+    scenario: PathBuf,
+    /// Time to draw, seconds from iteration 0 (negative: the history).
+    #[arg(long, default_value_t = 0.0, conflicts_with = "gif")]
+    t: f64,
+    /// Write an animation of the whole log instead of one frame.
+    #[arg(long)]
+    gif: bool,
+    /// Output file (default: NAME.png or NAME.gif beside the scenario).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Image size in pixels (square).
+    #[arg(long, default_value_t = 800)]
+    size: u32,
+    /// Scale in pixels per metre.
+    #[arg(long, default_value_t = 8.0)]
+    scale: f64,
+}
+
+/// Loads one scenario file, or a suite's scenarios.
+fn load_any(path: &Path) -> Result<Vec<Scenario>> {
+    let head = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+    if head.starts_with(b"GAPSUITE") {
+        Ok(load_suite(path)?.scenarios)
+    } else {
+        Ok(vec![load_scenario(path)?])
+    }
+}
+
+/// `gapsim import-womd`.
+pub fn import(args: ImportArgs) -> Result<ExitCode> {
+    let mut failed = 0;
+    for f in &args.files {
+        match import_womd(f) {
+            Ok(s) => {
+                let out = args.out.join(format!("{}.json", s.name));
+                save_scenario_json(&out, &s)?;
+                println!(
+                    "{} -> {} ({} frames, {} agents, {} lanes)",
+                    f.display(),
+                    out.display(),
+                    s.frames(),
+                    s.agents.len(),
+                    s.map.lanes.len()
+                );
+            }
+            Err(e) => {
+                eprintln!("error: {e}");
+                failed += 1;
+            }
+        }
+    }
+    if failed > 0 {
+        bail!(
+            "{failed} of {} files could not be imported",
+            args.files.len()
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `gapsim scenario info`.
+pub fn scenario(cmd: ScenarioCommand) -> Result<ExitCode> {
+    let ScenarioCommand::Info { file } = cmd;
+    for s in load_any(&file)? {
+        let [veh, ped, bic, obj] = s.agent_counts();
+        let b = s.map.bounds();
+        println!("{}", s.name);
+        println!(
+            "  type            {}",
+            s.scenario_type.map_or("untagged", |t| t.name())
+        );
+        println!(
+            "  length          {:.1} s simulated ({} iterations), {} frames at {} Hz, {} history frames",
+            s.duration_s(),
+            s.iterations,
+            s.frames(),
+            1e6 / s.dt_us as f64,
+            s.history_frames
+        );
+        println!("  agents          {veh} vehicles, {ped} pedestrians, {bic} bicycles, {obj} static objects");
+        let connectors = s
+            .map
+            .lanes
+            .iter()
+            .filter(|l| l.kind == gapsim_env::map::LaneKind::Connector)
+            .count();
+        println!(
+            "  map             {} lanes + {connectors} connectors, {} roadblocks, {} crosswalks, {} traffic lights, {:.0} x {:.0} m",
+            s.map.lanes.len() - connectors,
+            s.map.roadblocks.len(),
+            s.map.crosswalks.len(),
+            s.map.traffic_lights.len(),
+            b[2] - b[0],
+            b[3] - b[1]
+        );
+        println!("  route           {} roadblocks", s.route.len());
+        println!(
+            "  source          {} {}{}",
+            s.metadata.source,
+            s.metadata.version,
+            s.metadata
+                .seed
+                .map(|x| format!(", seed {x}"))
+                .unwrap_or_default()
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `gapsim render`.
+pub fn render(args: RenderArgs) -> Result<ExitCode> {
+    let s = load_scenario(&args.scenario)?;
+    let opts = RenderOptions {
+        width: args.size,
+        height: args.size,
+        pixels_per_meter: args.scale,
+        ..RenderOptions::default()
+    };
+    let ext = if args.gif { "gif" } else { "png" };
+    let out = args
+        .out
+        .unwrap_or_else(|| args.scenario.with_extension(ext));
+    if args.gif {
+        render_gif(&s, 0..s.frames(), 2, &opts, &out)?;
+    } else {
+        let frame = s.history_frames as f64 + (args.t * 1e6 / s.dt_us as f64).round();
+        if frame < 0.0 || frame >= s.frames() as f64 {
+            bail!(
+                "--t {} is outside the scenario: it covers {:.1} s to {:.1} s",
+                args.t,
+                -(s.history_frames as f64) * s.dt_us as f64 * 1e-6,
+                (s.frames() - 1 - s.history_frames) as f64 * s.dt_us as f64 * 1e-6
+            );
+        }
+        render_frame(&s, frame as usize, &opts)?.save_png(&out)?;
+    }
+    println!("wrote {}", out.display());
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,163 @@
+//! Importing the Waymo Open Motion fixture (`../shared/womd_dev/test.json`): the SDC becomes
+//! the ego, the map is inferred, the scenario round-trips through both file formats, the
+//! ego log replays through the kinematic model with perfect tracking, and bad files get
+//! errors naming the field.
+
+use gapsim::env::scenario::womd::import_womd;
+use gapsim::env::scenario::{load_scenario, load_suite, save_scenario_json, save_suite, Suite};
+use gapsim::env::tracker::{Controller, PerfectTracking};
+use gapsim::env::trajectory::Trajectory;
+use serde_json::Value;
+use std::path::PathBuf;
+
+fn fixture() -> PathBuf {
+    let p = std::env::var_os("GAPSIM_SHARED")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared"))
+        .join("womd_dev/test.json");
+    assert!(
+        p.is_file(),
+        "{} not found (shared/ beside the checkout)",
+        p.display()
+    );
+    p
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("gapsim-womd-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+#[test]
+fn fixture_imports_with_the_sdc_as_ego() {
+    let s = import_womd(&fixture()).expect("fixture imports");
+    // 91 frames at 10 Hz, current frame 10.
+    assert_eq!(s.frames(), 91);
+    assert_eq!(s.history_frames, 10);
+    assert_eq!(s.iterations, 80);
+    // 25 objects: the SDC is the ego, the other 24 are agents (23 vehicles, 2 pedestrians in all).
+    assert_eq!(s.agents.len(), 24);
+    let [veh, ped, _, _] = s.agent_counts();
+    assert_eq!((veh, ped), (22, 2));
+    // 39 lanes in the file, all imported, with inferred widths in range.
+    assert_eq!(s.map.lanes.len(), 39);
+    assert!(s.map.lanes.iter().all(|l| (2.5..=5.5).contains(&l.width)));
+    assert!(
+        s.map.lanes.iter().any(|l| !l.successors.is_empty()),
+        "no connectivity inferred"
+    );
+    assert!(!s.route.is_empty());
+    // The ego box centre of frame 10 equals the SDC position moved back to the rear axle.
+    let raw: Value = serde_json::from_str(&std::fs::read_to_string(fixture()).unwrap()).unwrap();
+    let sdc = &raw["objects"][24];
+    let (cx, cy) = (
+        sdc["position"][10]["x"].as_f64().unwrap(),
+        sdc["position"][10]["y"].as_f64().unwrap(),
+    );
+    let c = s.ego[10].center(1.461);
+    assert!((c.x - cx).abs() < 1e-9 && (c.y - cy).abs() < 1e-9);
+    // The ego starts on the drivable area the importer inferred.
+    let e = s.ego[10];
+    assert!(
+        s.map.is_drivable([c.x, c.y]),
+        "ego centre at ({}, {}) off the drivable area",
+        e.x,
+        e.y
+    );
+}
+
+#[test]
+fn scenario_round_trips_through_json_and_binary() {
+    let s = import_womd(&fixture()).unwrap();
+    let d = scratch("roundtrip");
+    let json = d.join("s.json");
+    save_scenario_json(&json, &s).unwrap();
+    let back = load_scenario(&json).unwrap();
+    assert!(back == s, "the JSON round trip changed the scenario");
+    let bin = d.join("suite.bin");
+    let suite = Suite {
+        name: "womd".into(),
+        seed: 0,
+        generator_version: "test".into(),
+        scenarios: vec![s.clone(), s],
+    };
+    save_suite(&bin, &suite).unwrap();
+    assert!(
+        load_suite(&bin).unwrap() == suite,
+        "the binary round trip changed the suite"
+    );
+    std::fs::write(&bin, b"GAPSUITE\x01\x00\x00\x00garbage").unwrap();
+    let e = load_suite(&bin).unwrap_err().to_string();
+    assert!(e.contains("corrupt suite"), "{e}");
+}
+
+#[test]
+fn ego_log_replays_with_perfect_tracking() {
+    let s = import_womd(&fixture()).unwrap();
+    let mut traj = Trajectory::default();
+    let mut state = s.ego[s.history_frames];
+    let mut ctrl = PerfectTracking;
+    for k in 0..s.iterations {
+        let f = s.frame_of_iteration(k);
+        let hi = (f + 81).min(s.frames());
+        traj.assign(&s.ego[f..hi]).unwrap();
+        let now = s.ego[f].time_us;
+        state = ctrl.step(now, now + s.dt_us, &state, &traj).unwrap();
+        let logged = s.ego[f + 1];
+        assert!((state.x - logged.x).abs() < 1e-9 && (state.y - logged.y).abs() < 1e-9);
+    }
+}
+
+fn import_modified(name: &str, edit: impl Fn(&mut Value)) -> String {
+    let mut raw: Value =
+        serde_json::from_str(&std::fs::read_to_string(fixture()).unwrap()).unwrap();
+    edit(&mut raw);
+    let d = scratch(name);
+    let p = d.join("bad.json");
+    std::fs::write(&p, raw.to_string()).unwrap();
+    import_womd(&p).unwrap_err().to_string()
+}
+
+#[test]
+fn bad_files_name_the_field() {
+    let e = import_modified("missing", |v| {
+        v["objects"][3].as_object_mut().unwrap().remove("heading");
+    });
+    assert!(
+        e.contains("objects[3].heading") && e.contains("missing"),
+        "{e}"
+    );
+    let e = import_modified("length", |v| {
+        v["objects"][5]["velocity"].as_array_mut().unwrap().pop();
+    });
+    assert!(
+        e.contains("objects[5].velocity") && e.contains("90 entries"),
+        "{e}"
+    );
+    let e = import_modified("invalid-ego", |v| {
+        for x in v["objects"][24]["valid"].as_array_mut().unwrap() {
+            *x = Value::Bool(false);
+        }
+    });
+    assert!(
+        e.contains("objects[24].valid") && e.contains("invalid in every frame"),
+        "{e}"
+    );
+    let e = import_modified("sdc", |v| {
+        v["metadata"]["sdc_track_index"] = Value::from(99);
+    });
+    assert!(e.contains("metadata.sdc_track_index"), "{e}");
+    let e = import_modified("roads", |v| {
+        v.as_object_mut().unwrap().remove("roads");
+    });
+    assert!(e.contains("`roads`") && e.contains("missing"), "{e}");
+    let e = import_modified("type", |v| {
+        v["objects"][0]["type"] = Value::from("spaceship");
+    });
+    assert!(
+        e.contains("objects[0].type") && e.contains("spaceship"),
+        "{e}"
+    );
+}
