@@ -3,6 +3,7 @@
 //! binary for suites) and importers of real logged driving.
 
 mod format;
+pub mod generate;
 pub mod womd;
 
 pub use format::{

@@ -1,0 +1,1 @@
+//! Road layouts for generated scenarios (being written).

@@ -1,0 +1,3 @@
+//! Procedural generation of nuPlan-style scenarios.
+
+pub mod layout;
