@@ -40,7 +40,9 @@ lint:
 	cargo clippy --workspace --all-targets --locked -- -D warnings
 
 test: venv lint
-	cargo test --workspace --locked
+	@log=$$(mktemp); cargo test --workspace --locked 2>&1 | tee $$log; \
+	awk '/^test result:/ {p += $$4; f += $$6} END {printf "tests: %d passed, %d failed\n", p, f}' $$log; \
+	rm -f $$log
 
 bench:
 	cargo bench -p gapsim-env --bench trackers

@@ -1,5 +1,6 @@
 //! `gapsim`: the command line of the gapsim workspace.
 
+mod generate;
 mod scenarios;
 mod track;
 
@@ -20,6 +21,8 @@ enum Command {
     Track(track::TrackArgs),
     /// Run every conformance case of a folder against its expected files.
     Conformance(track::ConformanceArgs),
+    /// Generate a scenario suite (cached; deterministic from the seed).
+    Generate(generate::GenerateArgs),
     /// Import Waymo Open Motion scenarios (GPUDrive JSON layout).
     ImportWomd(scenarios::ImportArgs),
     /// Inspect scenario files.
@@ -34,6 +37,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Track(args) => track::track(args),
         Command::Conformance(args) => track::conformance(args),
+        Command::Generate(args) => generate::generate(args),
         Command::ImportWomd(args) => scenarios::import(args),
         Command::Scenario(cmd) => scenarios::scenario(cmd),
         Command::Render(args) => scenarios::render(args),

@@ -248,3 +248,61 @@ fn conformance_fails_on_a_mismatch() {
         "{stdout}"
     );
 }
+
+fn womd_fixture() -> PathBuf {
+    std::env::var_os("GAPSIM_SHARED")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared"))
+        .join("womd_dev/test.json")
+}
+
+#[test]
+fn import_info_and_render_the_womd_fixture() {
+    let d = scratch_dir("womd");
+    let out = gapsim()
+        .args([
+            "import-womd",
+            womd_fixture().to_str().unwrap(),
+            "--out",
+            d.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let scenario = d.join("womd_1c365f15b70ebdbf.json");
+    let info = gapsim()
+        .args(["scenario", "info"])
+        .arg(&scenario)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&info.stdout);
+    assert!(
+        text.contains("80 iterations") && text.contains("22 vehicles, 2 pedestrians"),
+        "{text}"
+    );
+    let png = d.join("frame.png");
+    let r = gapsim()
+        .arg("render")
+        .arg(&scenario)
+        .args(["--t", "2.5", "--size", "300", "--out"])
+        .arg(&png)
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let bytes = std::fs::read(&png).unwrap();
+    assert_eq!(&bytes[1..4], b"PNG");
+    // IHDR width and height (big endian) at bytes 16..24
+    assert_eq!(u32::from_be_bytes(bytes[16..20].try_into().unwrap()), 300);
+    let bad = gapsim()
+        .arg("render")
+        .arg(&scenario)
+        .args(["--t", "50"])
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("outside the scenario"));
+}

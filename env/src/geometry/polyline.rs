@@ -119,18 +119,36 @@ impl Polyline {
 
     /// Projects `p` onto the polyline (nearest point over all segments).
     pub fn project(&self, p: Point) -> Projection {
-        let mut best = Projection {
-            s: 0.0,
-            lateral: 0.0,
-            distance: f64::INFINITY,
-            heading: 0.0,
-        };
-        if self.points.len() == 1 {
-            let q = self.points[0];
-            best.distance = (p[0] - q[0]).hypot(p[1] - q[1]);
-            return best;
+        self.project_window(p, f64::NEG_INFINITY, f64::INFINITY)
+    }
+
+    /// Projects `p` onto the part of the polyline between arc lengths `s_lo` and `s_hi`
+    /// (the segments overlapping that span).
+    pub fn project_window(&self, p: Point, s_lo: f64, s_hi: f64) -> Projection {
+        let n = self.points.len();
+        if n == 0 {
+            return Projection {
+                s: 0.0,
+                lateral: 0.0,
+                distance: f64::INFINITY,
+                heading: 0.0,
+            };
         }
-        for i in 0..self.points.len().saturating_sub(1) {
+        if n == 1 {
+            let q = self.points[0];
+            let d = (p[0] - q[0]).hypot(p[1] - q[1]);
+            return Projection {
+                s: 0.0,
+                lateral: 0.0,
+                distance: d,
+                heading: 0.0,
+            };
+        }
+        let first = self.s.partition_point(|&v| v <= s_lo).saturating_sub(1);
+        let last = self.s.partition_point(|&v| v < s_hi).min(n - 1);
+        // Nearest segment by squared distance; the square roots and angle once at the end.
+        let (mut best_i, mut best_u, mut best_d2) = (first, 0.0, f64::INFINITY);
+        for i in first..last.max(first + 1).min(n - 1) {
             let (a, b) = (self.points[i], self.points[i + 1]);
             let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
             let len2 = dx * dx + dy * dy;
@@ -139,19 +157,22 @@ impl Polyline {
             } else {
                 0.0
             };
-            let (fx, fy) = (a[0] + u * dx, a[1] + u * dy);
-            let d = (p[0] - fx).hypot(p[1] - fy);
-            if d < best.distance {
-                let cross = dx * (p[1] - a[1]) - dy * (p[0] - a[0]);
-                best = Projection {
-                    s: self.s[i] + u * len2.sqrt(),
-                    lateral: if cross >= 0.0 { d } else { -d },
-                    distance: d,
-                    heading: dy.atan2(dx),
-                };
+            let (ex, ey) = (p[0] - a[0] - u * dx, p[1] - a[1] - u * dy);
+            let d2 = ex * ex + ey * ey;
+            if d2 < best_d2 {
+                (best_i, best_u, best_d2) = (i, u, d2);
             }
         }
-        best
+        let (a, b) = (self.points[best_i], self.points[best_i + 1]);
+        let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+        let d = best_d2.sqrt();
+        let cross = dx * (p[1] - a[1]) - dy * (p[0] - a[0]);
+        Projection {
+            s: self.s[best_i] + best_u * (self.s[best_i + 1] - self.s[best_i]),
+            lateral: if cross >= 0.0 { d } else { -d },
+            distance: d,
+            heading: dy.atan2(dx),
+        }
     }
 
     /// `n` points evenly spaced by arc length from start to end (n >= 2).
@@ -212,6 +233,16 @@ mod tests {
             let (a, b) = (l.points()[0], r.points()[0]);
             prop_assert!((a[0] - b[0]).abs() < 1e-9 && (a[1] - b[1]).abs() < 1e-9);
             prop_assert!(r.length() <= l.length() + 1e-9);
+        }
+
+        #[test]
+        fn windowed_projection_agrees_inside_the_window(pts in proptest::collection::vec((-50.0f64..50.0, -50.0f64..50.0), 2..10), frac in 0.0f64..1.0) {
+            let l = Polyline::new(pts.iter().map(|&(x, y)| [x, y]).collect());
+            let s = frac * l.length();
+            let p = l.point_at(s);
+            let w = l.project_window(p, s - 1.0, s + 1.0);
+            prop_assert!(w.distance < 1e-9);
+            prop_assert!((l.point_at(w.s)[0] - p[0]).abs() < 1e-6);
         }
 
         #[test]
