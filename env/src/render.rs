@@ -228,9 +228,9 @@ impl Image {
 
 fn light_color(s: LightState) -> Option<Color> {
     match s {
-        LightState::Green => Some(rgba(44, 160, 44, 200)),
-        LightState::Yellow => Some(rgba(255, 187, 0, 220)),
-        LightState::Red => Some(rgba(214, 39, 40, 220)),
+        LightState::Green => Some(rgba(44, 160, 44, 150)),
+        LightState::Yellow => Some(rgba(255, 187, 0, 170)),
+        LightState::Red => Some(rgba(214, 39, 40, 110)),
         LightState::Unknown => None,
     }
 }
@@ -299,7 +299,7 @@ pub fn render_frame(s: &Scenario, frame: usize, o: &RenderOptions) -> Result<Ima
             continue;
         };
         for &conn in &map.traffic_lights[t.light as usize].connectors {
-            c.stroke(map.lane(conn).baseline.points(), color, 4.0, None, false);
+            c.stroke(map.lane(conn).baseline.points(), color, 2.5, None, false);
         }
     }
 
@@ -321,6 +321,20 @@ pub fn render_frame(s: &Scenario, frame: usize, o: &RenderOptions) -> Result<Ima
     for a in &s.agents {
         let st = a.states[frame];
         if !st.valid {
+            continue;
+        }
+        if a.kind == AgentKind::Pedestrian {
+            // a disc of at least 5 px with a heading tick, so that people stand out
+            let p = Palette::PEDESTRIAN;
+            let r = (0.7f64).max(2.5 / o.pixels_per_meter);
+            let centre = [st.x, st.y];
+            c.fill(&circle(centre, r), rgba(p.0, p.1, p.2, 230));
+            c.stroke(&circle(centre, r), rgb(20, 20, 20), 1.0, None, true);
+            let tip = [
+                st.x + 1.6 * r * st.heading.cos(),
+                st.y + 1.6 * r * st.heading.sin(),
+            ];
+            c.stroke(&[centre, tip], rgb(20, 20, 20), 1.2, None, false);
             continue;
         }
         let b = OrientedBox::new(Pose::new(st.x, st.y, st.heading), a.length, a.width);

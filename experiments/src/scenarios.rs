@@ -4,7 +4,7 @@ use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use gapsim_env::render::{render_frame, render_gif, RenderOptions};
 use gapsim_env::scenario::womd::import_womd;
-use gapsim_env::scenario::{load_scenario, load_suite, save_scenario_json, Scenario};
+use gapsim_env::scenario::{load_scenario, load_suite, save_scenario_json, Scenario, ScenarioType};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -32,8 +32,14 @@ pub enum ScenarioCommand {
 /// Arguments of `gapsim render`.
 #[derive(Args)]
 pub struct RenderArgs {
-    /// A scenario JSON file.
+    /// A scenario JSON file, or a binary suite (then pick one with --index or --type).
     scenario: PathBuf,
+    /// Index of the scenario in a suite.
+    #[arg(long, conflicts_with = "scenario_type")]
+    index: Option<usize>,
+    /// The first scenario of this type in a suite (nuPlan type name).
+    #[arg(long = "type")]
+    scenario_type: Option<String>,
     /// Time to draw, seconds from iteration 0 (negative: the history).
     #[arg(long, default_value_t = 0.0, conflicts_with = "gif")]
     t: f64,
@@ -144,7 +150,32 @@ pub fn scenario(cmd: ScenarioCommand) -> Result<ExitCode> {
 
 /// `gapsim render`.
 pub fn render(args: RenderArgs) -> Result<ExitCode> {
-    let s = load_scenario(&args.scenario)?;
+    let mut all = load_any(&args.scenario)?;
+    let pick = match (&args.index, &args.scenario_type) {
+        (Some(i), _) => *i,
+        (None, Some(name)) => {
+            let t = ScenarioType::from_name(name).with_context(|| {
+                format!("unknown --type '{name}': expected a nuPlan scenario type name")
+            })?;
+            all.iter()
+                .position(|s| s.scenario_type == Some(t))
+                .with_context(|| format!("no {name} scenario in {}", args.scenario.display()))?
+        }
+        (None, None) if all.len() == 1 => 0,
+        (None, None) => bail!(
+            "{} holds {} scenarios: choose one with --index or --type",
+            args.scenario.display(),
+            all.len()
+        ),
+    };
+    if pick >= all.len() {
+        bail!(
+            "--index {pick}: {} holds {} scenarios",
+            args.scenario.display(),
+            all.len()
+        );
+    }
+    let s = all.swap_remove(pick);
     let opts = RenderOptions {
         width: args.size,
         height: args.size,

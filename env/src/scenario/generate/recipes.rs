@@ -261,8 +261,10 @@ pub fn build(t: ScenarioType, rng: &Dice) -> Result<Recipe, MapError> {
             let mut e = ego(rng, from, 50.0, speed * 0.9, speed);
             e.lane_change = Some(LaneChange {
                 to_path: to,
-                start: rng.r(3.0, 4.0),
-                duration: rng.r(3.5, 5.0),
+                // the ego's pursuit lags the blend by about 1.5 s: the lane boundary is
+                // crossed 5-6.5 s into the log, in the event window
+                start: rng.r(1.5, 2.5),
+                duration: rng.r(3.5, 4.5),
             });
             // a slower car ahead motivates the change; the target lane has a gap
             let lead = b.car(
@@ -389,7 +391,8 @@ pub fn build(t: ScenarioType, rng: &Dice) -> Result<Recipe, MapError> {
             let fw = forward_paths(&layout);
             let ep = *fw.last().expect("a road has a forward lane");
             let v = rng.r(6.0, 9.0);
-            let start_s = cw_s - rng.r(45.0, 55.0);
+            // 3 s of warm-up run before the log starts
+            let start_s = cw_s - rng.r(40.0, 50.0) - 3.0 * v;
             let e = ego(rng, ep, start_s, v, v + 1.0);
             let path = Path::new(&layout.map, &layout.paths[ep]);
             let width = layout.map.lane(layout.paths[ep].lanes[0]).width;
@@ -427,7 +430,7 @@ pub fn build(t: ScenarioType, rng: &Dice) -> Result<Recipe, MapError> {
                 lanes_out: lanes,
                 lane_width: width,
                 speed_limit: rng.r(10.0, 14.0),
-                inner_half_size: lanes as f64 * width * 2.0 + 3.0,
+                inner_half_size: lanes as f64 * width + 4.0,
                 crosswalks: rng.coin(0.7),
             })?;
             intersection_world(

@@ -117,7 +117,7 @@ pub struct Pedestrian {
     pub speed: f64,
     /// When it starts walking [s].
     pub start: f64,
-    /// The crosswalk it uses: drivers yield to it from 4 s before it starts until it is across.
+    /// The crosswalk it uses: drivers yield to it from 6 s before it starts until it is across.
     pub crosswalk: Option<u32>,
 }
 
@@ -349,7 +349,7 @@ impl World {
             let Some(cw) = ped.crosswalk else { continue };
             let len = (ped.to[0] - ped.from[0]).hypot(ped.to[1] - ped.from[1]);
             let done = (t - ped.start) * ped.speed > len;
-            if t + 4.0 < ped.start || done {
+            if t + 6.0 < ped.start || done {
                 continue;
             }
             let poly = &self.map.crosswalks[cw as usize];
