@@ -49,6 +49,11 @@ fn fixture_imports_with_the_sdc_as_ego() {
         "no connectivity inferred"
     );
     assert!(!s.route.is_empty());
+    // tagged by the type criteria measured on the log: the SDC turns left at a T junction
+    assert_eq!(
+        s.scenario_type,
+        Some(gapsim::env::scenario::ScenarioType::StartingLeftTurn)
+    );
     // The ego box centre of frame 10 equals the SDC position moved back to the rear axle.
     let raw: Value = serde_json::from_str(&std::fs::read_to_string(fixture()).unwrap()).unwrap();
     let sdc = &raw["objects"][24];

@@ -1,5 +1,6 @@
 //! `gapsim`: the command line of the gapsim workspace.
 
+mod bench;
 mod generate;
 mod scenarios;
 mod track;
@@ -21,6 +22,9 @@ enum Command {
     Track(track::TrackArgs),
     /// Run every conformance case of a folder against its expected files.
     Conformance(track::ConformanceArgs),
+    /// Time whole jobs (suite generation and loading).
+    #[command(subcommand)]
+    Bench(bench::BenchCommand),
     /// Generate a scenario suite (cached; deterministic from the seed).
     Generate(generate::GenerateArgs),
     /// Import Waymo Open Motion scenarios (GPUDrive JSON layout).
@@ -37,6 +41,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Track(args) => track::track(args),
         Command::Conformance(args) => track::conformance(args),
+        Command::Bench(cmd) => bench::bench(cmd),
         Command::Generate(args) => generate::generate(args),
         Command::ImportWomd(args) => scenarios::import(args),
         Command::Scenario(cmd) => scenarios::scenario(cmd),

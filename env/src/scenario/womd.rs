@@ -393,6 +393,8 @@ pub fn import_womd(path: &Path) -> Result<Scenario, ImportError> {
     scenario
         .validate()
         .map_err(|m| r.err("objects", format!("imported scenario is inconsistent: {m}")))?;
+    let mut scenario = scenario;
+    scenario.scenario_type = super::generate::tag::classify(&scenario);
     Ok(scenario)
 }
 

@@ -91,9 +91,16 @@ fn ego_lane(s: &Scenario, frame: usize) -> Option<u32> {
     })
 }
 
+/// The first scenario type (in nuPlan's order) whose criteria the log meets, if any: how
+/// imported logs get their tag.
+pub fn classify(s: &Scenario) -> Option<ScenarioType> {
+    ScenarioType::ALL.into_iter().find(|&t| matches(s, t))
+}
+
 /// The frames where the event is looked for.
 pub fn event_window(s: &Scenario) -> std::ops::RangeInclusive<usize> {
-    s.history_frames + 20..=s.history_frames + 45
+    let last = s.frames().saturating_sub(1);
+    (s.history_frames + 20).min(last)..=(s.history_frames + 45).min(last)
 }
 
 /// Whether the scenario's log meets the criteria of `t` in the event window:

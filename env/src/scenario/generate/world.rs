@@ -467,7 +467,10 @@ impl World {
                 n.x += nx;
                 n.y += ny;
                 n.heading = wrap_angle(n.heading + noise.heading_sigma * gaussian(rng));
-                n.vx += noise.speed_sigma * gaussian(rng);
+                // speed noise while moving (a standstill is detected as such)
+                if e.vx.abs() > 0.1 {
+                    n.vx += noise.speed_sigma * gaussian(rng);
+                }
                 logs.ego.push(n);
                 for (i, v) in self.vehicles.iter().enumerate() {
                     let pose = self.vehicle_pose(v, t);
