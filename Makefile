@@ -62,7 +62,7 @@ test: venv lint
 	rm -f $$log
 
 bench:
-	cargo bench -p gapsim-env --bench trackers
+	cargo bench -p gapsim-env --bench trackers --bench map
 
 clean-venv:
 	rm -rf $(VENV)

@@ -1,8 +1,10 @@
 //! The scenario generator: every type's criteria hold on its generated log, the expert is
 //! clean, route lane graphs are connected, and generation is deterministic.
 
+use gapsim::env::geometry::{OrientedBox, Pose};
 use gapsim::env::scenario::generate::{ego_box, generate, generate_suite, rejection, tag};
 use gapsim::env::scenario::ScenarioType;
+use proptest::prelude::*;
 
 #[test]
 fn every_type_generates_and_meets_its_criteria() {
@@ -16,49 +18,39 @@ fn every_type_generates_and_meets_its_criteria() {
     }
 }
 
-#[test]
-fn routes_are_connected_lane_chains() {
-    for (i, t) in ScenarioType::ALL.into_iter().enumerate() {
-        let s = generate(t, 2000 + i as u64).unwrap();
-        assert!(!s.route.is_empty(), "{}", t.name());
-        // consecutive route roadblocks are linked in the roadblock graph (lane changes stay
-        // within one roadblock)
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(28))]
+
+    /// Over random (type, seed): routes are connected roadblock chains, lane boundaries keep
+    /// their distance from the baselines, the expert never touches an agent and keeps every
+    /// corner within 0.3 m of the drivable area.
+    #[test]
+    fn generated_scenarios_are_consistent_and_clean(ti in 0usize..14, seed in 0u64..1_000_000) {
+        let t = ScenarioType::ALL[ti];
+        let s = generate(t, seed).unwrap();
+        prop_assert!(!s.route.is_empty());
         for w in s.route.windows(2) {
-            let rb = &s.map.roadblocks[w[0] as usize];
-            let linked = rb.successors.contains(&w[1])
+            let linked = s.map.roadblocks[w[0] as usize].successors.contains(&w[1])
                 || s.map.roadblocks[w[1] as usize].successors.contains(&w[0]);
-            assert!(
-                linked,
-                "{}: route {:?} breaks between {} and {}",
-                t.name(),
-                s.route,
-                w[0],
-                w[1]
-            );
+            prop_assert!(linked, "{}: route {:?} breaks between {} and {}", t.name(), s.route, w[0], w[1]);
         }
-        // every lane's boundaries stay half a width from its baseline: they never cross it
         for (li, l) in s.map.lanes.iter().enumerate() {
             for p in l.left.points().iter().chain(l.right.points()) {
                 let d = l.baseline.project(*p).distance;
-                assert!(
-                    d > 0.25 * l.width,
-                    "{}: lane {li} boundary within {d} m of its baseline",
-                    t.name()
-                );
+                prop_assert!(d > 0.25 * l.width, "{}: lane {li} boundary within {d} m of its baseline", t.name());
             }
         }
-        // the expert never touches an agent
         for (f, e) in s.ego.iter().enumerate() {
             let eb = ego_box(e);
+            for c in eb.corners() {
+                let out = s.map.distance_outside_drivable(c, 2.0);
+                prop_assert!(out < 0.3, "{}: ego corner {out} m off the drivable area at frame {f}", t.name());
+            }
             for a in &s.agents {
                 let st = a.states[f];
                 if st.valid {
-                    let ab = gapsim::env::geometry::OrientedBox::new(
-                        gapsim::env::geometry::Pose::new(st.x, st.y, st.heading),
-                        a.length,
-                        a.width,
-                    );
-                    assert!(!eb.intersects(&ab), "{}: contact at frame {f}", t.name());
+                    let ab = OrientedBox::new(Pose::new(st.x, st.y, st.heading), a.length, a.width);
+                    prop_assert!(!eb.intersects(&ab), "{}: contact with {} at frame {f}", t.name(), a.id);
                 }
             }
         }
