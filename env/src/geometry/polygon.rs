@@ -74,8 +74,10 @@ impl Polygon {
     }
 }
 
-/// Distance from `p` to the segment `a`-`b`.
-pub fn segment_distance(p: Point, a: Point, b: Point) -> f64 {
+/// The foot of `p` on the segment `a`-`b`: its parameter `u` in [0, 1] and the squared
+/// distance from `p` to it.
+#[inline]
+pub(crate) fn segment_foot(p: Point, a: Point, b: Point) -> (f64, f64) {
     let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
     let len2 = dx * dx + dy * dy;
     let u = if len2 > 0.0 {
@@ -83,7 +85,13 @@ pub fn segment_distance(p: Point, a: Point, b: Point) -> f64 {
     } else {
         0.0
     };
-    (p[0] - a[0] - u * dx).hypot(p[1] - a[1] - u * dy)
+    let (ex, ey) = (p[0] - a[0] - u * dx, p[1] - a[1] - u * dy);
+    (u, ex * ex + ey * ey)
+}
+
+/// Distance from `p` to the segment `a`-`b`.
+pub fn segment_distance(p: Point, a: Point, b: Point) -> f64 {
+    segment_foot(p, a, b).1.sqrt()
 }
 
 /// An oriented rectangle: centre pose, length along the heading, width across.

@@ -1,6 +1,7 @@
 //! Polylines: lane baselines and boundaries, with cumulative arc length, interpolation by
 //! arc length, projection of a point and resampling.
 
+use super::polygon::segment_foot;
 use super::Point;
 use serde::{Deserialize, Serialize};
 
@@ -149,16 +150,7 @@ impl Polyline {
         // Nearest segment by squared distance; the square roots and angle once at the end.
         let (mut best_i, mut best_u, mut best_d2) = (first, 0.0, f64::INFINITY);
         for i in first..last.max(first + 1).min(n - 1) {
-            let (a, b) = (self.points[i], self.points[i + 1]);
-            let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
-            let len2 = dx * dx + dy * dy;
-            let u = if len2 > 0.0 {
-                (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / len2).clamp(0.0, 1.0)
-            } else {
-                0.0
-            };
-            let (ex, ey) = (p[0] - a[0] - u * dx, p[1] - a[1] - u * dy);
-            let d2 = ex * ex + ey * ey;
+            let (u, d2) = segment_foot(p, self.points[i], self.points[i + 1]);
             if d2 < best_d2 {
                 (best_i, best_u, best_d2) = (i, u, d2);
             }

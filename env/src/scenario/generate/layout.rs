@@ -32,6 +32,19 @@ pub enum Turn {
     Right,
 }
 
+impl Turn {
+    /// The turn that starts a scenario of type `t`, for the three intersection types.
+    pub fn of_scenario_type(t: crate::scenario::ScenarioType) -> Option<Self> {
+        use crate::scenario::ScenarioType as T;
+        match t {
+            T::StartingLeftTurn => Some(Self::Left),
+            T::StartingRightTurn => Some(Self::Right),
+            T::StartingStraightTrafficLightIntersectionTraversal => Some(Self::Straight),
+            _ => None,
+        }
+    }
+}
+
 /// A drivable sequence of lanes (lane ids into `map.lanes`), e.g. approach lane -> connector ->
 /// exit lane.
 #[derive(Debug, Clone, PartialEq)]

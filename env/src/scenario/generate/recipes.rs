@@ -412,11 +412,7 @@ pub fn build(t: ScenarioType, rng: &Dice) -> Result<Recipe, MapError> {
         T::StartingLeftTurn
         | T::StartingRightTurn
         | T::StartingStraightTrafficLightIntersectionTraversal => {
-            let want = match t {
-                T::StartingLeftTurn => Turn::Left,
-                T::StartingRightTurn => Turn::Right,
-                _ => Turn::Straight,
-            };
+            let want = Turn::of_scenario_type(t).unwrap_or(Turn::Straight);
             let lanes = rng.int(1..3);
             let width = rng.r(3.3, 3.7);
             let layout = intersection(&IntersectionParams {

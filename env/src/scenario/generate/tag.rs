@@ -156,11 +156,7 @@ pub fn matches(s: &Scenario, t: ScenarioType) -> bool {
         T::StartingLeftTurn
         | T::StartingRightTurn
         | T::StartingStraightTrafficLightIntersectionTraversal => {
-            let want = match t {
-                T::StartingLeftTurn => Turn::Left,
-                T::StartingRightTurn => Turn::Right,
-                _ => Turn::Straight,
-            };
+            let want = Turn::of_scenario_type(t).unwrap_or(Turn::Straight);
             frames.windows(2).any(|p| {
                 // the ego's centre moves from an ordinary lane into a connector ...
                 let in_connector = |f: usize| {
