@@ -1,0 +1,87 @@
+//! The planner interface and the log-replay planner.
+//!
+//! A planner sees what nuPlan's planners see at each iteration: the iteration and its time,
+//! a history buffer of the last 2.1 s of ego and agent states (22 entries at 10 Hz, fewer at
+//! the start of a short log), the map and route (through the scenario), and the traffic
+//! lights' current states; it writes a trajectory of at least 8 s into a reused buffer.
+
+use crate::scenario::{AgentState, LightState, Scenario};
+use crate::state::EgoState;
+use crate::trajectory::{Trajectory, TrajectoryError};
+use thiserror::Error;
+
+/// Entries of the history buffer (t - 2.1 s .. t).
+pub const HISTORY_ENTRIES: usize = 22;
+/// Horizon of the log-replay planner [us].
+pub const LOG_REPLAY_HORIZON_US: i64 = 8_000_000;
+
+/// Why a planner produced no trajectory.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum PlanError {
+    /// The trajectory is not a valid trajectory (too short, non-increasing times, NaN).
+    #[error("planner {planner}: {source}")]
+    Trajectory {
+        /// Planner name.
+        planner: String,
+        /// What is wrong.
+        source: TrajectoryError,
+    },
+    /// Anything else the planner reports.
+    #[error("planner {planner}: {reason}")]
+    Failed {
+        /// Planner name.
+        planner: String,
+        /// What happened.
+        reason: String,
+    },
+}
+
+/// What a planner receives at one iteration.
+#[derive(Debug, Clone, Copy)]
+pub struct PlannerInput<'a> {
+    /// Iteration index (0-based).
+    pub iteration: usize,
+    /// Time of the iteration [us] (the scenario log's clock).
+    pub time_us: i64,
+    /// The scenario: map, route and (for log replay) the expert log.
+    pub scenario: &'a Scenario,
+    /// Scenario frame of this iteration.
+    pub frame: usize,
+    /// Ego states of the history buffer, oldest first; the last is the current state.
+    pub ego_history: &'a [EgoState],
+    /// Agent states of the history buffer, oldest first (one row per entry).
+    pub agent_history: &'a [Vec<AgentState>],
+    /// Current state of each traffic light of the scenario, as (light id, state).
+    pub traffic_lights: &'a [(u32, LightState)],
+}
+
+/// Plans a trajectory from the simulation state.
+pub trait Planner: Send {
+    /// The planner's name (as the command line spells it).
+    fn name(&self) -> &str;
+    /// Writes the trajectory for `input` into `out` (a buffer reused across iterations).
+    fn plan(&mut self, input: &PlannerInput, out: &mut Trajectory) -> Result<(), PlanError>;
+}
+
+/// nuPlan's log-replay planner (`LogFuturePlanner`): the logged ego state at the current
+/// time followed by the logged states of the next 8 s, wherever the simulated ego is.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct LogReplay;
+
+impl Planner for LogReplay {
+    fn name(&self) -> &str {
+        "log-replay"
+    }
+
+    fn plan(&mut self, input: &PlannerInput, out: &mut Trajectory) -> Result<(), PlanError> {
+        let log = &input.scenario.ego;
+        let now = input.time_us;
+        let lo = log.partition_point(|s| s.time_us < now);
+        let hi = log.partition_point(|s| s.time_us <= now + LOG_REPLAY_HORIZON_US);
+        out.assign(&log[lo..hi])
+            .map_err(|source| PlanError::Trajectory {
+                planner: self.name().to_owned(),
+                source,
+            })
+    }
+}

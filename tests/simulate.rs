@@ -1,0 +1,189 @@
+//! The simulation loop: open loop follows the log, log replay + perfect tracking reproduces
+//! the expert, LQR deviates a little, and bad planner output becomes an error for that
+//! scenario while the rest of the batch runs.
+
+use gapsim::env::dynamics::{ActuatorConfig, VehicleModel};
+use gapsim::env::planner::{LogReplay, PlanError, Planner, PlannerInput, HISTORY_ENTRIES};
+use gapsim::env::scenario::generate::generate;
+use gapsim::env::scenario::{Scenario, ScenarioType};
+use gapsim::env::sim::{run_batch, simulate, SimError, SimMode};
+use gapsim::env::state::EgoState;
+use gapsim::env::tracker::{Controller, ControllerKind};
+use gapsim::env::trajectory::Trajectory;
+
+fn scenario(t: ScenarioType) -> Scenario {
+    generate(t, 5).unwrap()
+}
+
+fn controller(kind: ControllerKind) -> Box<dyn Controller> {
+    kind.build(VehicleModel::default(), ActuatorConfig::default())
+        .unwrap()
+}
+
+#[test]
+fn open_loop_follows_the_log() {
+    let s = scenario(ScenarioType::FollowingLaneWithLead);
+    let h = simulate(
+        &s,
+        &mut LogReplay,
+        controller(ControllerKind::Lqr).as_mut(),
+        SimMode::OpenLoop,
+    )
+    .unwrap();
+    assert_eq!(h.ego.len(), s.iterations + 1);
+    assert_eq!(h.plans.len(), s.iterations);
+    assert_eq!(h.agents.len(), s.iterations + 1);
+    for (k, e) in h.ego.iter().enumerate() {
+        assert_eq!(*e, s.ego[s.history_frames + k]);
+    }
+}
+
+#[test]
+fn log_replay_with_perfect_tracking_reproduces_the_expert() {
+    let s = scenario(ScenarioType::StartingLeftTurn);
+    let h = simulate(
+        &s,
+        &mut LogReplay,
+        controller(ControllerKind::Perfect).as_mut(),
+        SimMode::ClosedLoopNonReactive,
+    )
+    .unwrap();
+    for (k, e) in h.ego.iter().enumerate() {
+        let logged = s.ego[s.history_frames + k];
+        assert!(
+            (e.x - logged.x).abs() < 1e-9 && (e.y - logged.y).abs() < 1e-9,
+            "iteration {k}"
+        );
+    }
+}
+
+#[test]
+fn lqr_tracks_the_log_with_a_small_gap() {
+    let s = scenario(ScenarioType::StartingRightTurn);
+    let h = simulate(
+        &s,
+        &mut LogReplay,
+        controller(ControllerKind::Lqr).as_mut(),
+        SimMode::ClosedLoopNonReactive,
+    )
+    .unwrap();
+    let max_dev = h
+        .ego
+        .iter()
+        .enumerate()
+        .map(|(k, e)| {
+            let l = s.ego[s.history_frames + k];
+            (e.x - l.x).hypot(e.y - l.y)
+        })
+        .fold(0.0, f64::max);
+    // nuPlan's LQR lags and cuts turns by decimetres to about a metre, never by lanes
+    assert!(max_dev > 0.01 && max_dev < 3.0, "{max_dev}");
+}
+
+#[test]
+fn planner_sees_a_full_history_buffer() {
+    struct Probe(Vec<usize>);
+    impl Planner for Probe {
+        fn name(&self) -> &str {
+            "probe"
+        }
+        fn plan(&mut self, input: &PlannerInput, out: &mut Trajectory) -> Result<(), PlanError> {
+            self.0.push(input.ego_history.len());
+            assert_eq!(input.agent_history.len(), input.ego_history.len());
+            assert_eq!(input.ego_history.last().unwrap().time_us, input.time_us);
+            LogReplay.plan(input, out)
+        }
+    }
+    let s = scenario(ScenarioType::HighMagnitudeSpeed);
+    let mut p = Probe(vec![]);
+    simulate(
+        &s,
+        &mut p,
+        controller(ControllerKind::Lqr).as_mut(),
+        SimMode::ClosedLoopNonReactive,
+    )
+    .unwrap();
+    assert!(p.0.iter().all(|&n| n == HISTORY_ENTRIES), "{:?}", &p.0[..5]);
+}
+
+/// Returns the log cut to `keep_us` ahead, or with a NaN.
+struct Broken {
+    keep_us: i64,
+    nan: bool,
+}
+
+impl Planner for Broken {
+    fn name(&self) -> &str {
+        "broken"
+    }
+    fn plan(&mut self, input: &PlannerInput, out: &mut Trajectory) -> Result<(), PlanError> {
+        let log = &input.scenario.ego;
+        let lo = input.frame;
+        let hi = log.partition_point(|s| s.time_us <= input.time_us + self.keep_us);
+        let mut states: Vec<EgoState> = log[lo..hi].to_vec();
+        if self.nan {
+            states[1].x = f64::NAN;
+        }
+        out.assign(&states).map_err(|source| PlanError::Trajectory {
+            planner: "broken".into(),
+            source,
+        })
+    }
+}
+
+#[test]
+fn bad_plans_are_errors_for_their_scenario_and_the_batch_goes_on() {
+    let s = scenario(ScenarioType::LowMagnitudeSpeed);
+    let short = simulate(
+        &s,
+        &mut Broken {
+            keep_us: 50_000,
+            nan: false,
+        },
+        controller(ControllerKind::Lqr).as_mut(),
+        SimMode::ClosedLoopNonReactive,
+    );
+    // a trajectory of one state cannot be built; one of 0.05 s does not reach the next step
+    assert!(
+        matches!(
+            short,
+            Err(SimError::Plan { iteration: 0, .. }) | Err(SimError::Control { iteration: 0, .. })
+        ),
+        "{short:?}"
+    );
+    let nan = simulate(
+        &s,
+        &mut Broken {
+            keep_us: 8_000_000,
+            nan: true,
+        },
+        controller(ControllerKind::Lqr).as_mut(),
+        SimMode::ClosedLoopNonReactive,
+    )
+    .unwrap_err();
+    assert!(nan.to_string().contains("non-finite"), "{nan}");
+
+    let mut too_long = s.clone();
+    too_long.iterations = 10_000;
+    let scenarios = vec![
+        s.clone(),
+        too_long,
+        scenario(ScenarioType::StoppingWithLead),
+    ];
+    let results = run_batch(
+        &scenarios,
+        SimMode::ClosedLoopNonReactive,
+        &|| -> Box<dyn Planner> { Box::new(LogReplay) },
+        &|| controller(ControllerKind::Lqr),
+        &|_, h| h.ego.len(),
+        &|_, _| {},
+    );
+    assert_eq!(results.len(), 3);
+    assert!(results[0].as_ref().is_ok_and(|&n| n == 151));
+    assert!(
+        matches!(results[1], Err(SimError::TooShort { .. })),
+        "{:?}",
+        results[1]
+    );
+    assert!(results[2].as_ref().is_ok_and(|&n| n == 151));
+}
