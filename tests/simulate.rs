@@ -187,3 +187,78 @@ fn bad_plans_are_errors_for_their_scenario_and_the_batch_goes_on() {
     );
     assert!(results[2].as_ref().is_ok_and(|&n| n == 151));
 }
+
+/// Holds the current ego pose for 8 s.
+struct Stand;
+
+impl Planner for Stand {
+    fn name(&self) -> &str {
+        "stand"
+    }
+    fn plan(&mut self, input: &PlannerInput, out: &mut Trajectory) -> Result<(), PlanError> {
+        let now = *input.ego_history.last().expect("history");
+        let hold = EgoState {
+            vx: 0.0,
+            vy: 0.0,
+            ax: 0.0,
+            ay: 0.0,
+            ..now
+        };
+        let later = EgoState {
+            time_us: now.time_us + 8_000_000,
+            ..hold
+        };
+        out.assign(&[hold, later])
+            .map_err(|source| PlanError::Trajectory {
+                planner: "stand".into(),
+                source,
+            })
+    }
+}
+
+#[test]
+fn reactive_agents_stop_behind_a_standing_ego() {
+    let s = scenario(ScenarioType::StationaryInTraffic);
+    let h = simulate(
+        &s,
+        &mut Stand,
+        controller(ControllerKind::Perfect).as_mut(),
+        SimMode::ClosedLoopReactive,
+    )
+    .unwrap();
+    let moving_at_start = h.agents[0].iter().filter(|a| a.valid).count();
+    assert!(moving_at_start >= 20, "{moving_at_start} IDM vehicles");
+    let v = gapsim::env::vehicle::VehicleParameters::pacifica();
+    for (k, row) in h.agents.iter().enumerate() {
+        let eb = gapsim::env::geometry::OrientedBox::new(
+            h.ego[k].center(v.rear_axle_to_center),
+            v.length(),
+            v.width,
+        );
+        for (i, a) in row.iter().enumerate() {
+            if a.valid {
+                let info = &h.agent_info[i];
+                let ab = gapsim::env::geometry::OrientedBox::new(
+                    gapsim::env::geometry::Pose::new(a.x, a.y, a.heading),
+                    info.length,
+                    info.width,
+                );
+                assert!(
+                    !eb.intersects(&ab),
+                    "IDM vehicle {} hits the standing ego at iteration {k}",
+                    info.id
+                );
+            }
+        }
+    }
+    // the queues ahead were released in the log at 9-14 s, but IDM agents drive off at once:
+    // some agent has moved more than 20 m by the end
+    let moved = (0..h.agent_info.len())
+        .filter(|&i| h.agents[0][i].valid && h.agents[s.iterations][i].valid)
+        .map(|i| {
+            (h.agents[s.iterations][i].x - h.agents[0][i].x)
+                .hypot(h.agents[s.iterations][i].y - h.agents[0][i].y)
+        })
+        .fold(0.0, f64::max);
+    assert!(moved > 20.0, "{moved}");
+}

@@ -7,6 +7,7 @@
 //! controllers. Time is kept in integer microseconds, as nuPlan's `TimePoint` does, so that
 //! interpolation and resampling land on exactly the same instants.
 
+pub mod agents;
 pub mod conformance;
 pub mod dynamics;
 pub mod geometry;

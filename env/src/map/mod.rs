@@ -8,6 +8,9 @@
 //! bounding boxes of lanes and drivable polygons, built when the map is built or loaded.
 
 mod index;
+mod path;
+
+pub use path::{Path, Span};
 
 use crate::geometry::{Point, Polygon, Polyline, Projection};
 use index::SpatialIndex;

@@ -11,6 +11,7 @@ mod runner;
 pub use history::{AgentInfo, SimulationHistory};
 pub use runner::run_batch;
 
+use crate::agents::{IdmAgents, IdmParams};
 use crate::planner::{PlanError, Planner, PlannerInput, HISTORY_ENTRIES};
 use crate::scenario::{AgentState, LightState, Scenario};
 use crate::state::{us_to_s, EgoState};
@@ -25,6 +26,8 @@ pub enum SimMode {
     OpenLoop,
     /// The controller drives the ego; agents replay their logs (NR-CLS).
     ClosedLoopNonReactive,
+    /// The controller drives the ego; vehicles are IDM agents (R-CLS).
+    ClosedLoopReactive,
 }
 
 impl SimMode {
@@ -33,6 +36,7 @@ impl SimMode {
         match self {
             Self::OpenLoop => "open_loop_boxes",
             Self::ClosedLoopNonReactive => "closed_loop_nonreactive_agents",
+            Self::ClosedLoopReactive => "closed_loop_reactive_agents",
         }
     }
 }
@@ -112,6 +116,14 @@ pub fn simulate(
 
     let mut ego = scenario.ego[first];
     controller.reset(&ego);
+    let mut idm = (mode == SimMode::ClosedLoopReactive)
+        .then(|| IdmAgents::new(scenario, first, &ego, IdmParams::default()));
+    if let Some(idm) = &idm {
+        // iteration 0 sees the snapped IDM vehicles
+        if let Some(last) = agents_all.last_mut() {
+            idm.row(scenario, first, last);
+        }
+    }
     let mut plans = Vec::with_capacity(n);
     let mut lights: Vec<(u32, LightState)> = Vec::with_capacity(scenario.traffic_lights.len());
     let mut trajectory = Trajectory::default();
@@ -153,9 +165,10 @@ pub fn simulate(
             .and_then(|_| trajectory.check_covers(next))
             .map_err(|e| control_err(e.into()))?;
         plans.push(trajectory.clone());
+        let ego_now = ego;
         ego = match mode {
             SimMode::OpenLoop => scenario.ego[frame + 1],
-            SimMode::ClosedLoopNonReactive => controller
+            SimMode::ClosedLoopNonReactive | SimMode::ClosedLoopReactive => controller
                 .step(now, next, &ego, &trajectory)
                 .map_err(control_err)?,
         };
@@ -163,7 +176,15 @@ pub fn simulate(
             return Err(SimError::NonFinite { iteration: k + 1 });
         }
         ego_all.push(ego);
-        agents_all.push(agent_row(scenario, frame + 1));
+        match &mut idm {
+            Some(idm) => {
+                idm.step(scenario, frame, &ego_now, &lights, us_to_s(next - now));
+                let mut row = Vec::with_capacity(scenario.agents.len());
+                idm.row(scenario, frame + 1, &mut row);
+                agents_all.push(row);
+            }
+            None => agents_all.push(agent_row(scenario, frame + 1)),
+        }
     }
     let history = SimulationHistory {
         dt_us: scenario.dt_us,

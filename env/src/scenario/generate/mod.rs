@@ -9,12 +9,10 @@
 //! criteria; otherwise the next attempt (a seed derived from the first) is tried.
 
 pub mod layout;
-mod path;
 mod recipes;
 pub mod tag;
 mod world;
 
-pub use path::Path;
 pub use world::{ego_box, LogNoise};
 
 use crate::map::MapError;

@@ -4,11 +4,11 @@
 //! criteria are then checked on the generated log (see [`super::tag`]).
 
 use super::layout::{intersection, road, IntersectionParams, Layout, RoadParams, Turn};
-use super::path::Path;
 use super::world::{
     Driver, EgoSpec, LaneChange, Pedestrian, SignalPlan, StaticObject, Vehicle, World,
 };
 use crate::geometry::{Point, Polygon, Pose};
+use crate::map::Path;
 use crate::map::{AreaKind, DrivableArea, Map, MapData, MapError};
 use crate::scenario::ScenarioType;
 use rand::RngExt;
@@ -140,7 +140,7 @@ fn paths_of(layout: &Layout) -> Vec<Path> {
     layout
         .paths
         .iter()
-        .map(|p| Path::new(&layout.map, p))
+        .map(|p| Path::new(&layout.map, &p.lanes))
         .collect()
 }
 
@@ -370,7 +370,7 @@ pub fn build(t: ScenarioType, rng: &Dice) -> Result<Recipe, MapError> {
             let layout = road_layout(rng, rng.int(1..3), 320.0, 0.0, 10.0, None)?;
             let fw = forward_paths(&layout);
             let ep = *fw.last().expect("a road has a forward lane");
-            let path = Path::new(&layout.map, &layout.paths[ep]);
+            let path = Path::new(&layout.map, &layout.paths[ep].lanes);
             let width = layout.map.lane(layout.paths[ep].lanes[0]).width;
             let (a, z) = (90.0, 90.0 + rng.r(30.0, 45.0));
             let area = curb_strip(&path, a, z, -width / 2.0 + 1.2, -width / 2.0 - 3.5);
@@ -394,7 +394,7 @@ pub fn build(t: ScenarioType, rng: &Dice) -> Result<Recipe, MapError> {
             // 3 s of warm-up run before the log starts
             let start_s = cw_s - rng.r(40.0, 50.0) - 3.0 * v;
             let e = ego(rng, ep, start_s, v, v + 1.0);
-            let path = Path::new(&layout.map, &layout.paths[ep]);
+            let path = Path::new(&layout.map, &layout.paths[ep].lanes);
             let width = layout.map.lane(layout.paths[ep].lanes[0]).width;
             let right_curb = path.offset_pose(cw_s, -width / 2.0 - 1.5);
             let far = path.offset_pose(cw_s, width * (layout.paths.len() as f64 - 0.5) + 1.5);

@@ -4,10 +4,10 @@
 //! curvature-limited speed, pure-pursuit steering with a reaction lag) driving the DYNAMIC
 //! bicycle model, logged with localisation noise.
 
-use super::path::Path;
 use crate::dynamics::{Command, DynamicBicycle, MotionModel};
 use crate::geometry::{wrap_angle, OrientedBox, Point, Pose};
 use crate::map::Map;
+use crate::map::Path;
 use crate::scenario::{AgentKind, AgentState, AgentTrack, LightState, TrafficLightTrack};
 use crate::state::EgoState;
 use crate::vehicle::VehicleParameters;

@@ -1,9 +1,8 @@
 //! A drivable path: the baselines of a chain of lanes joined into one polyline, with the
 //! arc-length span of each lane on it.
 
-use super::layout::LanePath;
+use super::Map;
 use crate::geometry::{Point, Polyline, Pose};
-use crate::map::Map;
 
 /// One lane's span on a [`Path`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -27,11 +26,11 @@ pub struct Path {
 
 impl Path {
     /// Joins the baselines of `lanes` (consecutive lanes meet end to start).
-    pub fn new(map: &Map, lanes: &LanePath) -> Self {
+    pub fn new(map: &Map, lanes: &[u32]) -> Self {
         let mut pts: Vec<Point> = Vec::new();
         let mut spans = Vec::new();
         let mut s0 = 0.0;
-        for &l in &lanes.lanes {
+        for &l in lanes {
             let b = &map.lane(l).baseline;
             let skip = usize::from(!pts.is_empty());
             pts.extend(b.points().iter().skip(skip));
@@ -82,6 +81,11 @@ impl Path {
             .find(|sp| s < sp.end)
             .or(self.spans.last())
             .map_or(0, |sp| sp.lane)
+    }
+
+    /// The lanes, in order.
+    pub fn lanes(&self) -> impl Iterator<Item = u32> + '_ {
+        self.spans.iter().map(|sp| sp.lane)
     }
 
     /// Arc length where `lane` starts on this path, if it is on it.
