@@ -12,6 +12,7 @@ pub mod conformance;
 pub mod dynamics;
 pub mod geometry;
 pub mod map;
+pub mod metrics;
 pub mod planner;
 pub mod render;
 pub mod scenario;

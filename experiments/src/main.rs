@@ -3,6 +3,7 @@
 mod bench;
 mod generate;
 mod scenarios;
+mod simulate;
 mod track;
 
 use clap::{Parser, Subcommand};
@@ -29,6 +30,8 @@ enum Command {
     Generate(generate::GenerateArgs),
     /// Import Waymo Open Motion scenarios (GPUDrive JSON layout).
     ImportWomd(scenarios::ImportArgs),
+    /// Run a suite in closed loop (CLS) or open loop (OLS) and score it as nuPlan does.
+    Simulate(simulate::SimulateArgs),
     /// Inspect scenario files.
     #[command(subcommand)]
     Scenario(scenarios::ScenarioCommand),
@@ -45,6 +48,7 @@ fn main() -> ExitCode {
         Command::Generate(args) => generate::generate(args),
         Command::ImportWomd(args) => scenarios::import(args),
         Command::Scenario(cmd) => scenarios::scenario(cmd),
+        Command::Simulate(args) => simulate::simulate(args),
         Command::Render(args) => scenarios::render(args),
     };
     match result {

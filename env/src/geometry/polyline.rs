@@ -145,7 +145,12 @@ impl Polyline {
                 heading: 0.0,
             };
         }
-        let first = self.s.partition_point(|&v| v <= s_lo).saturating_sub(1);
+        // segments i..last (segment i joins points i and i + 1); at least one segment
+        let first = self
+            .s
+            .partition_point(|&v| v <= s_lo)
+            .saturating_sub(1)
+            .min(n - 2);
         let last = self.s.partition_point(|&v| v < s_hi).min(n - 1);
         // Nearest segment by squared distance; the square roots and angle once at the end.
         let (mut best_i, mut best_u, mut best_d2) = (first, 0.0, f64::INFINITY);
@@ -225,6 +230,13 @@ mod tests {
             let (a, b) = (l.points()[0], r.points()[0]);
             prop_assert!((a[0] - b[0]).abs() < 1e-9 && (a[1] - b[1]).abs() < 1e-9);
             prop_assert!(r.length() <= l.length() + 1e-9);
+        }
+
+        #[test]
+        fn windowed_projection_never_panics(pts in proptest::collection::vec((-50.0f64..50.0, -50.0f64..50.0), 2..10), lo in -200.0f64..200.0, span in 0.0f64..100.0, x in -60.0f64..60.0) {
+            let l = Polyline::new(pts.iter().map(|&(x, y)| [x, y]).collect());
+            let w = l.project_window([x, 0.0], lo, lo + span);
+            prop_assert!(w.distance.is_finite() && w.s >= 0.0 && w.s <= l.length() + 1e-9);
         }
 
         #[test]

@@ -70,6 +70,9 @@ pub enum SimError {
         /// Iteration.
         iteration: usize,
     },
+    /// A bug: the simulation panicked (caught by the runner so that the batch goes on).
+    #[error("internal error (please report): {0}")]
+    Panic(String),
     /// The scenario is too short to simulate.
     #[error("scenario has {frames} frames, {needed} are needed for its {iterations} iterations")]
     TooShort {

@@ -10,8 +10,8 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Simulates every scenario and applies `evaluate` to each history. `make_planner` and
 /// `make_controller` build a fresh planner and controller per scenario; `progress(done,
-/// total)` is called as scenarios finish. A failing scenario yields its error and the
-/// others still run.
+/// total)` is called as scenarios finish. A failing scenario yields its error (a panic
+/// included) and the others still run.
 pub fn run_batch<T: Send>(
     scenarios: &[Scenario],
     mode: SimMode,
