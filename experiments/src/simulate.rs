@@ -224,6 +224,15 @@ pub fn simulate(args: SimulateArgs) -> Result<ExitCode> {
         rows.len(),
         final_score
     );
+    // mean of each metric over the scenarios that ran
+    let ok: Vec<&Row> = rows.iter().filter(|r| r.error.is_none()).collect();
+    if let Some(first) = ok.first() {
+        println!("metric means over {} scenarios:", ok.len());
+        for (j, (name, _)) in first.metrics.iter().enumerate() {
+            let mean = ok.iter().map(|r| r.metrics[j].1).sum::<f64>() / ok.len() as f64;
+            println!("  {name:<40} {mean:.4}");
+        }
+    }
     if failed > 0 {
         println!("{failed} scenarios failed (scored 0); see the error column of scenarios.csv");
         for r in rows.iter().filter(|r| r.error.is_some()).take(3) {

@@ -306,3 +306,73 @@ fn import_info_and_render_the_womd_fixture() {
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("outside the scenario"));
 }
+
+#[test]
+fn simulate_scores_a_scenario_and_writes_its_tables() {
+    let d = scratch_dir("simulate");
+    let out = gapsim()
+        .args([
+            "import-womd",
+            womd_fixture().to_str().unwrap(),
+            "--out",
+            d.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let scenario = d.join("womd_1c365f15b70ebdbf.json");
+    let res = d.join("res");
+    let run = gapsim()
+        .arg("simulate")
+        .arg("--suite")
+        .arg(&scenario)
+        .args(["--tracker", "perfect", "--out"])
+        .arg(&res)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    assert!(stdout.contains("final score"), "{stdout}");
+    let csv = std::fs::read_to_string(res.join("scenarios.csv")).unwrap();
+    let header = csv.lines().next().unwrap();
+    assert!(
+        header.starts_with("scenario,scenario_type,no_ego_at_fault_collisions,"),
+        "{header}"
+    );
+    assert!(header.ends_with(",score,error"), "{header}");
+    assert_eq!(csv.lines().count(), 2);
+    let summary: Value =
+        serde_json::from_str(&std::fs::read_to_string(res.join("summary.json")).unwrap()).unwrap();
+    let score = summary["final_score"].as_f64().unwrap();
+    assert!((0.0..=100.0).contains(&score));
+    assert_eq!(summary["config"]["tracker"], "perfect");
+    for (flag, value, message) in [
+        ("--tracker", "pid", "unknown --tracker 'pid'"),
+        ("--planner", "oracle", "unknown --planner 'oracle'"),
+        ("--agents", "ghosts", "unknown --agents 'ghosts'"),
+        ("--vehicle-model", "boat", "unknown --vehicle-model 'boat'"),
+    ] {
+        let bad = gapsim()
+            .arg("simulate")
+            .arg("--suite")
+            .arg(&scenario)
+            .args([flag, value])
+            .output()
+            .unwrap();
+        assert!(!bad.status.success());
+        assert!(
+            String::from_utf8_lossy(&bad.stderr).contains(message),
+            "{flag}"
+        );
+    }
+    let bad = gapsim()
+        .args(["simulate", "--suite", "no-such-suite"])
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("neither a file nor a suite name"));
+}
