@@ -34,10 +34,10 @@ DEMO_OUT := $(CURDIR)/out/demo
 SUITE := $(CURDIR)/data/suites/synth-test14-random-seed0-n20.bin
 
 demo: build
-	@echo "== gapsim demo 1/3: nuPlan tracker conformance ($(SHARED)/conformance) =="
+	@echo "== gapsim demo 1/4: nuPlan tracker conformance ($(SHARED)/conformance) =="
 	$(GAPSIM) conformance $(SHARED)/conformance
 	@bash scripts/demo-summary.sh $(GAPSIM) $(SHARED)/conformance
-	@echo "== gapsim demo 2/3: the synth-test14-random suite (cached in data/suites) =="
+	@echo "== gapsim demo 2/4: the synth-test14-random suite (cached in data/suites) =="
 	$(GAPSIM) generate --suite synth-test14-random --out $(CURDIR)/data/suites
 	$(GAPSIM) scenario stats $(SUITE)
 	@mkdir -p $(DEMO_OUT)
@@ -46,11 +46,14 @@ demo: build
 	  stopping_with_lead following_lane_with_lead near_multiple_vehicles traversing_pickup_dropoff \
 	  behind_long_vehicle waiting_for_pedestrian_to_cross stationary_in_traffic; do \
 	  $(GAPSIM) render $(SUITE) --type $$t --t 3.0 --size 500 --scale 6 --out $(DEMO_OUT)/$$t.png; done
-	@echo "== gapsim demo 3/3: a real Waymo Open Motion scenario =="
+	@echo "== gapsim demo 3/4: a real Waymo Open Motion scenario =="
 	$(GAPSIM) import-womd $(SHARED)/womd_dev/test.json --out $(DEMO_OUT)
 	$(GAPSIM) scenario info $(DEMO_OUT)/womd_1c365f15b70ebdbf.json
 	$(GAPSIM) render $(DEMO_OUT)/womd_1c365f15b70ebdbf.json --out $(DEMO_OUT)/womd.png
-	@echo "pictures in $(DEMO_OUT)"
+	@echo "== gapsim demo 4/4: the imitation gap, log replay + perfect tracking vs LQR (NR-CLS) =="
+	$(GAPSIM) simulate --suite $(SUITE) --tracker perfect --out $(DEMO_OUT)/nr-cls-perfect
+	$(GAPSIM) simulate --suite $(SUITE) --tracker lqr --out $(DEMO_OUT)/nr-cls-lqr
+	@echo "pictures and score tables in $(DEMO_OUT)"
 
 lint:
 	cargo fmt --all -- --check
