@@ -262,3 +262,45 @@ fn reactive_agents_stop_behind_a_standing_ego() {
         .fold(0.0, f64::max);
     assert!(moved > 20.0, "{moved}");
 }
+
+#[test]
+fn batches_are_identical_whatever_the_thread_count() {
+    let scenarios: Vec<Scenario> = [
+        ScenarioType::NearMultipleVehicles,
+        ScenarioType::StartingLeftTurn,
+        ScenarioType::ChangingLane,
+    ]
+    .into_iter()
+    .map(scenario)
+    .collect();
+    let run = || {
+        run_batch(
+            &scenarios,
+            SimMode::ClosedLoopReactive,
+            &|| -> Box<dyn Planner> { Box::new(LogReplay) },
+            &|| controller(ControllerKind::Lqr),
+            &|s, h| {
+                (
+                    gapsim::env::metrics::closed_loop_score(s, h).score,
+                    h.ego.clone(),
+                    h.agents.clone(),
+                )
+            },
+            &|_, _| {},
+        )
+    };
+    let one = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap()
+        .install(run);
+    let two = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap()
+        .install(run);
+    assert_eq!(one.len(), two.len());
+    for (a, b) in one.iter().zip(&two) {
+        assert!(a == b, "results differ between 1 and 2 threads");
+    }
+}

@@ -6,6 +6,7 @@
 use crate::geometry::{OrientedBox, Point, Pose};
 use crate::map::{AreaKind, LaneKind, LineKind};
 use crate::scenario::{AgentKind, LightState, Scenario};
+use crate::sim::SimulationHistory;
 use std::path::Path;
 use thiserror::Error;
 use tiny_skia::{
@@ -237,6 +238,33 @@ fn light_color(s: LightState) -> Option<Color> {
 
 /// Draws frame `frame` of the scenario's logs.
 pub fn render_frame(s: &Scenario, frame: usize, o: &RenderOptions) -> Result<Image, RenderError> {
+    draw(s, frame, None, o)
+}
+
+/// Draws iteration `k` of a simulated run: the simulated ego (red), the logged expert
+/// (grey outline) with its logged future, the plan of that iteration (blue), and the agents
+/// as simulated.
+pub fn render_simulation_frame(
+    s: &Scenario,
+    h: &SimulationHistory,
+    k: usize,
+    o: &RenderOptions,
+) -> Result<Image, RenderError> {
+    if k >= h.ego.len() {
+        return Err(RenderError::Options(format!(
+            "iteration {k} is beyond the run's {} iterations",
+            h.ego.len()
+        )));
+    }
+    draw(s, h.first_frame + k, Some((h, k)), o)
+}
+
+fn draw(
+    s: &Scenario,
+    frame: usize,
+    sim: Option<(&SimulationHistory, usize)>,
+    o: &RenderOptions,
+) -> Result<Image, RenderError> {
     if frame >= s.frames() {
         return Err(RenderError::Options(format!(
             "frame {frame} is beyond the scenario's {} frames",
@@ -244,7 +272,7 @@ pub fn render_frame(s: &Scenario, frame: usize, o: &RenderOptions) -> Result<Ima
         )));
     }
     let d = crate::vehicle::VehicleParameters::pacifica().rear_axle_to_center;
-    let ego = s.ego[frame];
+    let ego = sim.map_or(s.ego[frame], |(h, k)| h.ego[k]);
     let ego_center = ego.center(d);
     let center = o.center.unwrap_or([ego_center.x, ego_center.y]);
     let mut c = Canvas::new(o, center)?;
@@ -318,8 +346,20 @@ pub fn render_frame(s: &Scenario, frame: usize, o: &RenderOptions) -> Result<Ima
         c.fill(&circle(*p, 0.35), rgba(214, 39, 40, 200));
     }
 
-    for a in &s.agents {
-        let st = a.states[frame];
+    if let Some(plan) = sim.and_then(|(h, k)| h.plans.get(k)) {
+        let pts: Vec<Point> = plan
+            .states()
+            .iter()
+            .map(|e| {
+                let p = e.center(d);
+                [p.x, p.y]
+            })
+            .collect();
+        c.stroke(&pts, rgba(31, 119, 180, 200), 2.0, Some((5.0, 3.0)), false);
+    }
+
+    for (i, a) in s.agents.iter().enumerate() {
+        let st = sim.map_or(a.states[frame], |(h, k)| h.agents[k][i]);
         if !st.valid {
             continue;
         }
@@ -346,6 +386,17 @@ pub fn render_frame(s: &Scenario, frame: usize, o: &RenderOptions) -> Result<Ima
         };
         c.draw_box(&b, rgba(base.0, base.1, base.2, 190), rgb(20, 20, 20));
     }
+    if sim.is_some() {
+        // the logged expert at this time, as a grey outline
+        let logged = OrientedBox::new(s.ego[frame].center(d), s.ego_size[0], s.ego_size[1]);
+        c.stroke(
+            &logged.corners(),
+            rgb(90, 90, 90),
+            1.5,
+            Some((4.0, 3.0)),
+            true,
+        );
+    }
     let ego_box = OrientedBox::new(ego_center, s.ego_size[0], s.ego_size[1]);
     let e = Palette::EGO;
     c.draw_box(&ego_box, rgba(e.0, e.1, e.2, 230), rgb(20, 20, 20));
@@ -370,6 +421,35 @@ pub fn render_gif(
     o: &RenderOptions,
     path: &Path,
 ) -> Result<(), RenderError> {
+    write_gif(frames.step_by(stride.max(1)), stride, o, path, |f| {
+        render_frame(s, f, o)
+    })
+}
+
+/// Writes an animated GIF of a simulated run (every `stride`-th iteration).
+pub fn render_simulation_gif(
+    s: &Scenario,
+    h: &SimulationHistory,
+    stride: usize,
+    o: &RenderOptions,
+    path: &Path,
+) -> Result<(), RenderError> {
+    write_gif(
+        (0..h.ego.len()).step_by(stride.max(1)),
+        stride,
+        o,
+        path,
+        |k| render_simulation_frame(s, h, k, o),
+    )
+}
+
+fn write_gif(
+    items: impl Iterator<Item = usize>,
+    stride: usize,
+    o: &RenderOptions,
+    path: &Path,
+    mut frame_of: impl FnMut(usize) -> Result<Image, RenderError>,
+) -> Result<(), RenderError> {
     let werr = |m: String| RenderError::Write {
         path: path.display().to_string(),
         message: m,
@@ -381,8 +461,8 @@ pub fn render_gif(
         enc.set_repeat(gif::Repeat::Infinite)
             .map_err(|e| werr(e.to_string()))?;
         let stride = stride.max(1);
-        for f in frames.step_by(stride) {
-            let img = render_frame(s, f, o)?;
+        for f in items {
+            let img = frame_of(f)?;
             let mut rgba: Vec<u8> = img
                 .pixmap
                 .pixels()

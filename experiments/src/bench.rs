@@ -2,14 +2,32 @@
 
 use anyhow::Result;
 use clap::Subcommand;
+use gapsim_env::dynamics::{ActuatorConfig, VehicleModel};
+use gapsim_env::metrics::closed_loop_score;
+use gapsim_env::planner::{LogReplay, Planner};
 use gapsim_env::scenario::generate::{generate_suite, suite_size};
 use gapsim_env::scenario::{load_suite, save_suite};
+use gapsim_env::sim::{run_batch, SimMode};
+use gapsim_env::tracker::{Controller, ControllerKind};
 use std::process::ExitCode;
 use std::time::Instant;
 
 /// What to benchmark.
 #[derive(Subcommand)]
 pub enum BenchCommand {
+    /// synth-test14-random end to end: log replay + LQR + IDM agents + all CLS metrics, and
+    /// the same with parts switched off, to show where the time goes.
+    Simulate {
+        /// Suite file (default: data/suites/synth-test14-random-seed0-n20.bin, generated if missing).
+        #[arg(long)]
+        suite: Option<std::path::PathBuf>,
+        /// Repetitions (the figures are the best of them).
+        #[arg(long, default_value_t = 3)]
+        repeat: usize,
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
+    },
     /// Generate synth-test14-random (280 scenarios), save it, load it back.
     Generate {
         /// Suite seed.
@@ -26,7 +44,104 @@ pub enum BenchCommand {
 
 /// `gapsim bench`.
 pub fn bench(cmd: BenchCommand) -> Result<ExitCode> {
-    let BenchCommand::Generate { seed, repeat, json } = cmd;
+    match cmd {
+        BenchCommand::Generate { seed, repeat, json } => bench_generate(seed, repeat, json),
+        BenchCommand::Simulate {
+            suite,
+            repeat,
+            json,
+        } => bench_simulate(suite, repeat, json),
+    }
+}
+
+fn bench_simulate(
+    suite: Option<std::path::PathBuf>,
+    repeat: usize,
+    json: bool,
+) -> Result<ExitCode> {
+    let path = suite.unwrap_or_else(|| {
+        crate::generate::suite_path(
+            std::path::Path::new("data/suites"),
+            "synth-test14-random",
+            0,
+            20,
+        )
+    });
+    let scenarios = if path.is_file() {
+        load_suite(&path)?.scenarios
+    } else {
+        let s = generate_suite("synth-test14-random", 0, 20, &|_, _| {})?;
+        save_suite(&path, &s)?;
+        s.scenarios
+    };
+    let steps: usize = scenarios.iter().map(|s| s.iterations).sum();
+    let time = |kind: ControllerKind, mode: SimMode, metrics: bool| -> f64 {
+        let mut best = f64::INFINITY;
+        for _ in 0..repeat.max(1) {
+            let t = Instant::now();
+            let r = run_batch(
+                &scenarios,
+                mode,
+                &|| -> Box<dyn Planner> { Box::new(LogReplay) },
+                &|| -> Box<dyn Controller> {
+                    kind.build(VehicleModel::default(), ActuatorConfig::default())
+                        .expect("default controllers are valid")
+                },
+                &|s, h| {
+                    if metrics {
+                        closed_loop_score(s, h).score
+                    } else {
+                        0.0
+                    }
+                },
+                &|_, _| {},
+            );
+            std::hint::black_box(r);
+            best = best.min(t.elapsed().as_secs_f64());
+        }
+        best
+    };
+    let full = time(ControllerKind::Lqr, SimMode::ClosedLoopReactive, true);
+    let no_metrics = time(ControllerKind::Lqr, SimMode::ClosedLoopReactive, false);
+    let no_agents = time(ControllerKind::Lqr, SimMode::ClosedLoopNonReactive, false);
+    let bare = time(
+        ControllerKind::Perfect,
+        SimMode::ClosedLoopNonReactive,
+        false,
+    );
+    let threads = rayon::current_num_threads();
+    let parts = [
+        ("metrics", full - no_metrics),
+        ("IDM agents", no_metrics - no_agents),
+        ("LQR + bicycle", no_agents - bare),
+        ("loop, log-replay planner, history", bare),
+    ];
+    if json {
+        println!(
+            "{{\"scenarios\": {}, \"steps\": {steps}, \"threads\": {threads}, \"wall_s\": {full:.3}, \"steps_per_second\": {:.0}, \"metrics_s\": {:.3}, \"idm_agents_s\": {:.3}, \"lqr_s\": {:.3}, \"loop_s\": {bare:.3}}}",
+            scenarios.len(),
+            steps as f64 / full,
+            parts[0].1,
+            parts[1].1,
+            parts[2].1
+        );
+    } else {
+        println!(
+            "{} scenarios, {steps} steps, log replay + LQR + IDM agents + all CLS metrics, {threads} threads (best of {repeat}):",
+            scenarios.len()
+        );
+        println!(
+            "  end to end {full:.2} s, {:.0} steps/s",
+            steps as f64 / full
+        );
+        for (name, t) in parts {
+            println!("  {name:<36} {t:6.2} s ({:4.1} %)", 100.0 * t / full);
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn bench_generate(seed: u64, repeat: usize, json: bool) -> Result<ExitCode> {
     let name = "synth-test14-random";
     let per_type = suite_size(name, None)?;
     let dir = std::env::temp_dir().join(format!("gapsim-bench-{}", std::process::id()));

@@ -2,9 +2,15 @@
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
-use gapsim_env::render::{render_frame, render_gif, RenderOptions};
+use gapsim_env::dynamics::{ActuatorConfig, VehicleModel};
+use gapsim_env::planner::LogReplay;
+use gapsim_env::render::{
+    render_frame, render_gif, render_simulation_frame, render_simulation_gif, RenderOptions,
+};
 use gapsim_env::scenario::womd::import_womd;
 use gapsim_env::scenario::{load_scenario, load_suite, save_scenario_json, Scenario, ScenarioType};
+use gapsim_env::sim::{simulate, SimMode};
+use gapsim_env::tracker::ControllerKind;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -64,6 +70,16 @@ pub struct RenderArgs {
     /// Scale in pixels per metre.
     #[arg(long, default_value_t = 8.0)]
     scale: f64,
+    /// Simulate the scenario first (log-replay planner with this tracker: perfect, lqr,
+    /// ilqr) and draw the run: simulated ego, logged expert, plan, simulated agents.
+    #[arg(long)]
+    tracker: Option<String>,
+    /// Agents of the simulated run: log or idm.
+    #[arg(long, default_value = "log", requires = "tracker")]
+    agents: String,
+    /// Vehicle model of the simulated run: kinematic or dynamic.
+    #[arg(long, default_value = "kinematic", requires = "tracker")]
+    vehicle_model: String,
 }
 
 /// Loads one scenario file, or a suite's scenarios.
@@ -301,7 +317,42 @@ pub fn render(args: RenderArgs) -> Result<ExitCode> {
     let ext = if args.gif { "gif" } else { "png" };
     let out = args
         .out
+        .clone()
         .unwrap_or_else(|| args.scenario.with_extension(ext));
+    if let Some(tracker) = &args.tracker {
+        let kind = ControllerKind::from_name(tracker).with_context(|| {
+            format!("unknown --tracker '{tracker}': expected perfect, lqr or ilqr")
+        })?;
+        let model = VehicleModel::from_name(&args.vehicle_model).with_context(|| {
+            format!(
+                "unknown --vehicle-model '{}': expected kinematic or dynamic",
+                args.vehicle_model
+            )
+        })?;
+        let mode = match args.agents.as_str() {
+            "log" => SimMode::ClosedLoopNonReactive,
+            "idm" => SimMode::ClosedLoopReactive,
+            other => bail!("unknown --agents '{other}': expected log or idm"),
+        };
+        let mut controller = kind.build(model, ActuatorConfig::default())?;
+        let h = simulate(&s, &mut LogReplay, controller.as_mut(), mode)
+            .with_context(|| format!("simulating {}", s.name))?;
+        if args.gif {
+            render_simulation_gif(&s, &h, 2, &opts, &out)?;
+        } else {
+            let k = (args.t * 1e6 / s.dt_us as f64).round();
+            if k < 0.0 || k as usize >= h.ego.len() {
+                bail!(
+                    "--t {} is outside the simulated run: it covers 0 s to {:.1} s",
+                    args.t,
+                    s.duration_s()
+                );
+            }
+            render_simulation_frame(&s, &h, k as usize, &opts)?.save_png(&out)?;
+        }
+        println!("wrote {}", out.display());
+        return Ok(ExitCode::SUCCESS);
+    }
     if args.gif {
         render_gif(&s, 0..s.frames(), 2, &opts, &out)?;
     } else {
