@@ -5,6 +5,10 @@
 //! the start of a short log), the map and route (through the scenario), and the traffic
 //! lights' current states; it writes a trajectory of at least 8 s into a reused buffer.
 
+mod idm;
+
+pub use idm::{IdmPlanner, IdmPlannerParams};
+
 use crate::scenario::{AgentState, LightState, Scenario};
 use crate::state::EgoState;
 use crate::trajectory::{Trajectory, TrajectoryError};

@@ -1,0 +1,112 @@
+//! nuPlan's IDM planner: follows its lane, stops behind a stopped lead and at a red light.
+
+use gapsim::env::dynamics::{ActuatorConfig, VehicleModel};
+use gapsim::env::geometry::{OrientedBox, Pose};
+use gapsim::env::map::LaneKind;
+use gapsim::env::planner::IdmPlanner;
+use gapsim::env::scenario::generate::{ego_box, generate};
+use gapsim::env::scenario::{LightState, ScenarioType};
+use gapsim::env::sim::{simulate, SimMode};
+use gapsim::env::tracker::ControllerKind;
+
+fn run(
+    t: ScenarioType,
+    seed: u64,
+    kind: ControllerKind,
+) -> (
+    gapsim::env::scenario::Scenario,
+    gapsim::env::sim::SimulationHistory,
+) {
+    let s = generate(t, seed).unwrap();
+    let mut c = kind
+        .build(VehicleModel::default(), ActuatorConfig::default())
+        .unwrap();
+    let h = simulate(
+        &s,
+        &mut IdmPlanner::default(),
+        c.as_mut(),
+        SimMode::ClosedLoopNonReactive,
+    )
+    .unwrap();
+    (s, h)
+}
+
+#[test]
+fn stops_behind_a_stopping_lead_without_contact() {
+    for seed in 0..3 {
+        let (_, h) = run(
+            ScenarioType::StoppingWithLead,
+            seed,
+            ControllerKind::Perfect,
+        );
+        for (k, e) in h.ego.iter().enumerate() {
+            let eb = ego_box(e);
+            for (i, a) in h.agents[k].iter().enumerate() {
+                if a.valid {
+                    let info = &h.agent_info[i];
+                    let ab =
+                        OrientedBox::new(Pose::new(a.x, a.y, a.heading), info.length, info.width);
+                    assert!(!eb.intersects(&ab), "seed {seed}: contact at iteration {k}");
+                }
+            }
+        }
+        // the lead stops for good, so the ego ends at a standstill
+        assert!(
+            h.ego.last().unwrap().vx < 0.3,
+            "seed {seed}: {}",
+            h.ego.last().unwrap().vx
+        );
+    }
+}
+
+#[test]
+fn waits_at_a_red_light() {
+    let (s, h) = run(
+        ScenarioType::StartingStraightTrafficLightIntersectionTraversal,
+        3,
+        ControllerKind::Perfect,
+    );
+    let d = 1.461;
+    for (k, e) in h.ego.iter().enumerate() {
+        let frame = h.first_frame + k;
+        let c = e.center(d);
+        let in_connector: Vec<u32> = s
+            .map
+            .lanes_containing([c.x, c.y])
+            .filter(|&l| s.map.lane(l).kind == LaneKind::Connector)
+            .collect();
+        let red = in_connector.iter().all(|&l| {
+            let tl = s.map.lane(l).traffic_light.unwrap();
+            s.traffic_lights
+                .iter()
+                .any(|t| t.light == tl && t.states[frame] == LightState::Red)
+        });
+        if !in_connector.is_empty() && k > 0 {
+            // it only enters a connector whose light is not red
+            let entered = {
+                let p = h.ego[k - 1].center(d);
+                s.map
+                    .lanes_containing([p.x, p.y])
+                    .all(|l| s.map.lane(l).kind == LaneKind::Lane)
+            };
+            assert!(
+                !(entered && red),
+                "entered a red connector at iteration {k}"
+            );
+        }
+    }
+    // and it does cross once the light turns green
+    let last = h.ego.last().unwrap().center(d);
+    let first = h.ego[0].center(d);
+    assert!((last.x - first.x).hypot(last.y - first.y) > 20.0);
+}
+
+#[test]
+fn drives_at_the_speed_limit_on_a_free_road() {
+    let (s, h) = run(ScenarioType::HighMagnitudeSpeed, 1, ControllerKind::Perfect);
+    let c = h.ego[100].center(1.461);
+    let lane = s.map.lanes_containing([c.x, c.y]).next().unwrap();
+    let limit = s.map.lane(lane).speed_limit.unwrap();
+    let v = h.ego[100].vx;
+    assert!(v <= limit + 0.05 && v > 0.7 * limit, "{v} vs limit {limit}");
+}
