@@ -50,7 +50,11 @@ pub struct Trajectory {
     states: Vec<EgoState>,
     times: Vec<f64>,
     unwrapped_heading: Vec<f64>,
+    revision: u64,
 }
+
+/// Source of trajectory revisions: every (re)built trajectory gets a new one.
+static REVISIONS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
 
 impl Trajectory {
     /// Builds a trajectory, validating it (>= 2 states, increasing times, finite values).
@@ -72,6 +76,7 @@ impl Trajectory {
     }
 
     fn rebuild(&mut self) -> Result<(), TrajectoryError> {
+        self.revision = REVISIONS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         self.times.clear();
         self.unwrapped_heading.clear();
         let result = self.validate();
@@ -104,6 +109,12 @@ impl Trajectory {
             }
         }
         Ok(())
+    }
+
+    /// An identifier of this trajectory's content: changes whenever the states are
+    /// replaced, kept by clones. Trackers use it to reuse work done for the same trajectory.
+    pub fn revision(&self) -> u64 {
+        self.revision
     }
 
     /// The states as given.

@@ -6,7 +6,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use gapsim_env::dynamics::{ActuatorConfig, VehicleModel};
 use gapsim_env::metrics::{closed_loop_score, open_loop_score};
-use gapsim_env::planner::{IdmPlanner, LogReplay, Planner};
+use gapsim_env::planner::{IdmPlanner, LogReplay, PdmClosed, Planner};
 use gapsim_env::scenario::generate::{generate_suite, suite_size};
 use gapsim_env::scenario::{load_scenario, load_suite, save_suite, Scenario};
 use gapsim_env::sim::{run_batch, SimMode};
@@ -25,7 +25,7 @@ pub struct SimulateArgs {
     /// a suite file, or a scenario JSON file.
     #[arg(long)]
     suite: String,
-    /// Planner: log-replay or idm.
+    /// Planner: log-replay, idm or pdm-closed.
     #[arg(long, default_value = "log-replay")]
     planner: String,
     /// Tracker: perfect, lqr or ilqr.
@@ -93,7 +93,8 @@ pub fn simulate(args: SimulateArgs) -> Result<ExitCode> {
     let make_planner: fn() -> Box<dyn Planner> = match args.planner.as_str() {
         "log-replay" => || Box::new(LogReplay),
         "idm" => || Box::new(IdmPlanner::default()),
-        other => bail!("unknown --planner '{other}': expected log-replay or idm"),
+        "pdm-closed" => || Box::new(PdmClosed::default()),
+        other => bail!("unknown --planner '{other}': expected log-replay, idm or pdm-closed"),
     };
     let kind = ControllerKind::from_name(&args.tracker).with_context(|| {
         format!(

@@ -302,15 +302,16 @@ impl Map {
     /// How far `p` lies outside the drivable area (0 inside), searched within `radius`;
     /// `radius` if no drivable polygon is that close.
     pub fn distance_outside_drivable(&self, p: Point, radius: f64) -> f64 {
-        let mut best = radius;
-        for i in self.areas_near(p, radius) {
-            let poly = &self.data.drivable[i as usize].polygon;
-            if poly.contains(p) {
-                return 0.0;
-            }
-            best = best.min(poly.boundary_distance(p));
+        // Containment first (cheap); boundary distances only when outside every polygon.
+        if self
+            .areas_near(p, 0.0)
+            .any(|i| self.data.drivable[i as usize].polygon.contains(p))
+        {
+            return 0.0;
         }
-        best
+        self.areas_near(p, radius)
+            .map(|i| self.data.drivable[i as usize].polygon.boundary_distance(p))
+            .fold(radius, f64::min)
     }
 
     /// Crosswalks within `radius` of `p` (by bounding box).

@@ -73,7 +73,7 @@ impl IdmPlanner {
 }
 
 /// The ego's path: its lane, then successors along the route roadblocks (straightest on a tie).
-fn build_path(s: &Scenario, ego: &EgoState) -> Option<Path> {
+pub(super) fn build_path(s: &Scenario, ego: &EgoState) -> Option<Path> {
     let map = &s.map;
     let c = ego.center(VehicleParameters::pacifica().rear_axle_to_center);
     let p = [c.x, c.y];
@@ -136,6 +136,60 @@ fn build_path(s: &Scenario, ego: &EgoState) -> Option<Path> {
     Some(Path::new(map, &lanes))
 }
 
+/// The nearest occupancy ahead of `front` on `path` shifted `offset` metres to the left (the
+/// ego at `s0`): agents whose box reaches within half a lane of that line (arc length of
+/// their rear, speed along the path), and the start of any connector with a RED light.
+pub(super) fn nearest_lead(
+    input: &PlannerInput,
+    path: &Path,
+    s0: f64,
+    front: f64,
+    offset: f64,
+) -> Option<(f64, f64)> {
+    let map = &input.scenario.map;
+    let c = path.pose_at(s0);
+    let mut lead: Option<(f64, f64)> = None;
+    let mut consider = |s: f64, v: f64| {
+        if s > front && lead.is_none_or(|l| s < l.0) {
+            lead = Some((s, v));
+        }
+    };
+    if let Some(row) = input.agent_history.last() {
+        for (a, st) in input.scenario.agents.iter().zip(row) {
+            if !st.valid {
+                continue;
+            }
+            let q = [st.x, st.y];
+            if (q[0] - c.x).hypot(q[1] - c.y) > 120.0 {
+                continue;
+            }
+            let pr = path.line.project_window(q, s0 - 5.0, s0 + 120.0);
+            let half_lane = map.lane(path.lane_at(pr.s)).width / 2.0;
+            if (pr.lateral - offset).abs() < half_lane + a.width / 2.0 - 0.5 {
+                let rel = wrap_angle(st.heading - pr.heading);
+                let speed = st.vx.hypot(st.vy) * rel.cos();
+                consider(pr.s - a.length / 2.0, speed.max(0.0));
+            }
+        }
+    }
+    for sp in &path.spans {
+        if map.lane(sp.lane).kind == LaneKind::Connector
+            && light_state(map, sp.lane, input.traffic_lights) == Some(LightState::Red)
+        {
+            consider(sp.start, 0.0);
+        }
+    }
+    lead
+}
+
+/// One IDM step: the acceleration towards `target` with a leader `gap` metres ahead at `lead_v`.
+pub(super) fn idm_accel(p: &IdmPlannerParams, v: f64, target: f64, gap: f64, lead_v: f64) -> f64 {
+    let s_star = p.min_gap
+        + (v * p.headway + v * (v - lead_v) / (2.0 * (p.accel_max * p.decel_max).sqrt())).max(0.0);
+    (p.accel_max * (1.0 - (v / target.max(0.1)).powf(p.exponent) - (s_star / gap.max(0.1)).powi(2)))
+        .clamp(-p.decel_max, p.accel_max)
+}
+
 fn light_state(map: &Map, lane: u32, lights: &[(u32, LightState)]) -> Option<LightState> {
     map.lane(lane)
         .traffic_light
@@ -172,38 +226,7 @@ impl Planner for IdmPlanner {
         let s0 = path.line.project([c.x, c.y]).s;
         let front = s0 + veh.front_length - d;
 
-        // Nearest occupancy ahead: (arc length of its rear, speed along the path).
-        let mut lead: Option<(f64, f64)> = None;
-        let mut consider = |s: f64, v: f64| {
-            if s > front && lead.is_none_or(|l| s < l.0) {
-                lead = Some((s, v));
-            }
-        };
-        if let Some(row) = input.agent_history.last() {
-            for (a, st) in input.scenario.agents.iter().zip(row) {
-                if !st.valid {
-                    continue;
-                }
-                let q = [st.x, st.y];
-                if (q[0] - c.x).hypot(q[1] - c.y) > 120.0 {
-                    continue;
-                }
-                let pr = path.line.project_window(q, s0 - 5.0, s0 + 120.0);
-                let half_lane = map.lane(path.lane_at(pr.s)).width / 2.0;
-                if pr.distance < half_lane + a.width / 2.0 - 0.5 {
-                    let rel = wrap_angle(st.heading - pr.heading);
-                    let speed = st.vx.hypot(st.vy) * rel.cos();
-                    consider(pr.s - a.length / 2.0, speed.max(0.0));
-                }
-            }
-        }
-        for sp in &path.spans {
-            if map.lane(sp.lane).kind == LaneKind::Connector
-                && light_state(map, sp.lane, input.traffic_lights) == Some(LightState::Red)
-            {
-                consider(sp.start, 0.0);
-            }
-        }
+        let lead = nearest_lead(input, path, s0, front, 0.0);
         // Roll IDM forward.
         let n = (p.horizon_s / p.step_s).round() as usize;
         let dt = p.step_s;
@@ -216,14 +239,9 @@ impl Planner for IdmPlanner {
             let target = map
                 .lane(path.lane_at(s))
                 .speed_limit
-                .unwrap_or(p.target_velocity)
-                .max(0.1);
-            let gap = (lead_s - (s + veh.front_length - d)).max(0.1);
-            let s_star = p.min_gap
-                + (v * p.headway + v * (v - lead_v) / (2.0 * (p.accel_max * p.decel_max).sqrt()))
-                    .max(0.0);
-            let a = (p.accel_max * (1.0 - (v / target).powf(p.exponent) - (s_star / gap).powi(2)))
-                .clamp(-p.decel_max, p.accel_max);
+                .unwrap_or(p.target_velocity);
+            let gap = lead_s - (s + veh.front_length - d);
+            let a = idm_accel(&p, v, target, gap, lead_v);
             s += v * dt;
             v = (v + a * dt).max(0.0);
             lead_s += lead_v * dt;

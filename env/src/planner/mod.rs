@@ -6,8 +6,10 @@
 //! lights' current states; it writes a trajectory of at least 8 s into a reused buffer.
 
 mod idm;
+mod pdm;
 
 pub use idm::{IdmPlanner, IdmPlannerParams};
+pub use pdm::{PdmClosed, PdmParams, Proposal};
 
 use crate::scenario::{AgentState, LightState, Scenario};
 use crate::state::EgoState;

@@ -61,6 +61,8 @@ pub struct LqrTracker {
     poses: Vec<Pose>,
     fit: ProfileFit,
     curvature_ref: Vec<f64>,
+    /// Revision of the trajectory the fit belongs to (the fit depends on nothing else).
+    fitted: Option<u64>,
 }
 
 impl LqrTracker {
@@ -77,6 +79,7 @@ impl LqrTracker {
             poses: Vec::new(),
             fit: ProfileFit::default(),
             curvature_ref: Vec::new(),
+            fitted: None,
         })
     }
 
@@ -155,21 +158,25 @@ impl Tracker for LqrTracker {
         let v0 = state.vx;
         let x0 = Vector3::new(lateral_error, heading_error, state.steering_angle);
 
-        // 2. Profiles fitted to the whole trajectory.
-        resample_poses(
-            trajectory,
-            p.discretization_time,
-            &mut self.times_s,
-            &mut self.poses,
-        )?;
-        if self.poses.len() < 2 {
-            return Err(TrackError::TooShort {
-                tracker: "lqr",
-                needed: 2,
-                got: self.poses.len(),
-            });
+        // 2. Profiles fitted to the whole trajectory (reused while the trajectory is the same).
+        if self.fitted != Some(trajectory.revision()) {
+            self.fitted = None;
+            resample_poses(
+                trajectory,
+                p.discretization_time,
+                &mut self.times_s,
+                &mut self.poses,
+            )?;
+            if self.poses.len() < 2 {
+                return Err(TrackError::TooShort {
+                    tracker: "lqr",
+                    needed: 2,
+                    got: self.poses.len(),
+                });
+            }
+            self.fit.fit(&self.poses, p.discretization_time, p.fit);
+            self.fitted = Some(trajectory.revision());
         }
-        self.fit.fit(&self.poses, p.discretization_time, p.fit);
         let m = self.fit.velocity.len();
         let t_now = us_to_s(current_us);
         let xp = &self.times_s[..m];
