@@ -1,4 +1,5 @@
-//! PDM-Closed: stops behind a stopping lead and at a red light.
+//! PDM-Closed: stops behind a stopping lead and at a red light, steers around a partially
+//! blocking static object, and keeps to the drivable area.
 
 use gapsim::env::dynamics::{ActuatorConfig, VehicleModel};
 use gapsim::env::geometry::{OrientedBox, Pose};
@@ -81,4 +82,63 @@ fn waits_at_a_red_light_and_then_crosses() {
     }
     let (a, b) = (h.ego[0].center(d), h.ego.last().unwrap().center(d));
     assert!((a.x - b.x).hypot(a.y - b.y) > 20.0);
+}
+
+#[test]
+fn steers_around_a_partially_blocking_object_within_the_drivable_area() {
+    use gapsim::env::geometry::{OrientedBox as Box2, Pose as P};
+    use gapsim::env::map::Path;
+    use gapsim::env::scenario::{AgentKind, AgentState, AgentTrack};
+    // A multi-lane road without vehicles; a 2 m x 1 m box 90 m ahead along the ego's lane
+    // chain, reaching 0.9 m into the ego's lane from its right edge.
+    let mut s = generate(ScenarioType::HighMagnitudeSpeed, 7).unwrap();
+    s.agents.retain(|a| a.kind != AgentKind::Vehicle);
+    let e = s.ego[s.history_frames];
+    let c = e.center(1.461);
+    let lane = s.map.lanes_containing([c.x, c.y]).next().unwrap();
+    let width = s.map.lane(lane).width;
+    let mut chain = vec![lane];
+    while let Some(&next) = s.map.lane(*chain.last().unwrap()).successors.first() {
+        chain.push(next);
+    }
+    let path = Path::new(&s.map, &chain);
+    let s_obj = path.line.project([c.x, c.y]).s + 90.0;
+    let obj = path.offset_pose(s_obj, -(width / 2.0 - 0.9 + 0.5));
+    let frames = s.frames();
+    s.agents.push(AgentTrack {
+        id: 4242,
+        kind: AgentKind::StaticObject,
+        length: 2.0,
+        width: 1.0,
+        height: 1.0,
+        states: vec![
+            AgentState {
+                x: obj.x,
+                y: obj.y,
+                heading: obj.heading,
+                vx: 0.0,
+                vy: 0.0,
+                valid: true
+            };
+            frames
+        ],
+    });
+    let h = run(&s);
+    let object = Box2::new(P::new(obj.x, obj.y, obj.heading), 2.0, 1.0);
+    assert!(
+        h.ego.iter().all(|e| !ego_box(e).intersects(&object)),
+        "touched the object"
+    );
+    // it went past the object without stopping
+    let last = h.ego.last().unwrap().center(1.461);
+    assert!(path.line.project([last.x, last.y]).s > s_obj + 20.0);
+    assert!(h.ego.iter().all(|e| e.vx > 5.0));
+    for e in &h.ego {
+        for corner in ego_box(e).corners() {
+            assert!(
+                s.map.distance_outside_drivable(corner, 1.0) < 0.3,
+                "left the drivable area"
+            );
+        }
+    }
 }

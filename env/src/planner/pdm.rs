@@ -109,7 +109,15 @@ impl PdmClosed {
         let (mut s, mut v) = (s0, ego.vx.max(0.0));
         let (mut lead_s, lead_v) = lead.unwrap_or((path.length(), 0.0));
         out.clear();
-        out.push(*ego);
+        // the proposal starts on its (offset) line at the ego's progress, so that the
+        // tracker sees the lateral offset as an error to correct
+        let start = path.offset_pose(s0.min(path.length()), offset);
+        out.push(EgoState {
+            x: start.x - d * start.heading.cos(),
+            y: start.y - d * start.heading.sin(),
+            heading: start.heading,
+            ..*ego
+        });
         for k in 1..=n {
             let limit = map
                 .lane(path.lane_at(s))
