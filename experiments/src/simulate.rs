@@ -74,6 +74,9 @@ fn load_scenarios(spec: &str, seed: u64) -> Result<(String, Vec<Scenario>)> {
     if file.is_file() {
         return Ok((spec.to_owned(), load_suite(&file)?.scenarios));
     }
+    if spec == "synth-test14-hard" {
+        bail!("{} is missing: run `gapsim generate --suite synth-test14-hard` first (it runs PDM-Closed on synth-val14)", file.display());
+    }
     eprintln!("generating {spec} (seed {seed}) into {}", file.display());
     let suite = generate_suite(spec, seed, per_type, &|_, _| {})?;
     save_suite(&file, &suite)?;
