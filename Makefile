@@ -65,7 +65,7 @@ test: venv lint
 	rm -f $$log
 
 bench:
-	cargo bench -p gapsim-env --bench trackers --bench map
+	cargo bench -p gapsim-env --bench trackers --bench map --bench planners
 
 clean-venv:
 	rm -rf $(VENV)

@@ -142,3 +142,51 @@ fn steers_around_a_partially_blocking_object_within_the_drivable_area() {
         }
     }
 }
+
+#[test]
+fn never_picks_an_off_road_proposal_when_the_centre_line_is_safe() {
+    use gapsim::env::planner::{Planner, PlannerInput};
+    use gapsim::env::scenario::AgentState;
+    use gapsim::env::trajectory::Trajectory;
+    for (t, seed) in [
+        (ScenarioType::StartingRightTurn, 1),
+        (ScenarioType::HighLateralAcceleration, 2),
+        (ScenarioType::TraversingPickupDropoff, 3),
+    ] {
+        let s = generate(t, seed).unwrap();
+        let rows: Vec<Vec<AgentState>> = (0..s.frames())
+            .map(|f| s.agents.iter().map(|a| a.states[f]).collect())
+            .collect();
+        let mut pdm = PdmClosed::default();
+        let mut out = Trajectory::default();
+        for k in (0..s.iterations).step_by(5) {
+            let f = s.history_frames + k;
+            let input = PlannerInput {
+                iteration: k,
+                time_us: s.ego[f].time_us,
+                scenario: &s,
+                frame: f,
+                ego_history: &s.ego[f + 1 - 22..=f],
+                agent_history: &rows[f + 1 - 22..=f],
+                traffic_lights: &[],
+            };
+            pdm.plan(&input, &mut out).unwrap();
+            let centre_safe = pdm
+                .last_proposals
+                .iter()
+                .any(|p| p.offset == 0.0 && !p.off_road && !p.collides);
+            let chosen = pdm
+                .last_proposals
+                .iter()
+                .max_by(|a, b| a.score.total_cmp(&b.score))
+                .unwrap();
+            if centre_safe {
+                assert!(
+                    !chosen.off_road,
+                    "{}: off-road proposal chosen at iteration {k}",
+                    t.name()
+                );
+            }
+        }
+    }
+}
