@@ -64,11 +64,15 @@ fn benches(c: &mut Criterion) {
             )
         })
     });
+    // Each call gets a freshly assigned trajectory, as in the simulator (the LQR reuses its
+    // profile fit only while the trajectory is unchanged).
+    let states = traj.states().to_vec();
+    let mut fresh = Trajectory::default();
     let mut lqr = LqrTracker::default();
     c.bench_function("lqr_track_81_poses", |b| {
         b.iter(|| {
-            lqr.track(0, 100_000, black_box(&state), black_box(&traj))
-                .unwrap()
+            fresh.assign(black_box(&states)).unwrap();
+            lqr.track(0, 100_000, black_box(&state), &fresh).unwrap()
         })
     });
     let mut ilqr = IlqrTracker::default();
