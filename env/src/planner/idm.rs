@@ -182,6 +182,64 @@ pub(super) fn nearest_lead(
     lead
 }
 
+/// An IDM roll-out along `path` shifted `offset` metres to the left, from arc length `s0`,
+/// with target speed `fraction` x the lane's limit and the leader at constant speed.
+pub(super) struct RollOut {
+    /// Start arc length of the ego's box centre [m].
+    pub s0: f64,
+    /// The leader (arc length of its rear, speed), if any.
+    pub lead: Option<(f64, f64)>,
+    /// Target-speed fraction of the speed limit.
+    pub fraction: f64,
+    /// Lateral offset [m].
+    pub offset: f64,
+    /// Steps of `step_s`.
+    pub steps: usize,
+}
+
+impl RollOut {
+    /// Writes `first` then `steps` rear-axle states into `out`, starting from `first`'s
+    /// speed and time.
+    pub(super) fn run(
+        &self,
+        path: &Path,
+        map: &Map,
+        p: &IdmPlannerParams,
+        first: EgoState,
+        out: &mut Vec<EgoState>,
+    ) {
+        let veh = VehicleParameters::pacifica();
+        let d = veh.rear_axle_to_center;
+        let dt = p.step_s;
+        let step_us = (dt * 1e6).round() as i64;
+        let (mut s, mut v) = (self.s0, first.vx.max(0.0));
+        let (mut lead_s, lead_v) = self.lead.unwrap_or((path.length(), 0.0));
+        out.clear();
+        out.push(first);
+        for k in 1..=self.steps {
+            let limit = map
+                .lane(path.lane_at(s))
+                .speed_limit
+                .unwrap_or(p.target_velocity);
+            let gap = lead_s - (s + veh.front_length - d);
+            let a = idm_accel(p, v, self.fraction * limit, gap, lead_v);
+            s += v * dt;
+            v = (v + a * dt).max(0.0);
+            lead_s += lead_v * dt;
+            let pose = path.offset_pose(s.min(path.length()), self.offset);
+            out.push(EgoState {
+                time_us: first.time_us + k as i64 * step_us,
+                x: pose.x - d * pose.heading.cos(),
+                y: pose.y - d * pose.heading.sin(),
+                heading: pose.heading,
+                vx: v,
+                ax: a,
+                ..Default::default()
+            });
+        }
+    }
+}
+
 /// One IDM step: the acceleration towards `target` with a leader `gap` metres ahead at `lead_v`.
 pub(super) fn idm_accel(p: &IdmPlannerParams, v: f64, target: f64, gap: f64, lead_v: f64) -> f64 {
     let s_star = p.min_gap
@@ -227,35 +285,15 @@ impl Planner for IdmPlanner {
         let front = s0 + veh.front_length - d;
 
         let lead = nearest_lead(input, path, s0, front, 0.0);
-        // Roll IDM forward.
         let n = (p.horizon_s / p.step_s).round() as usize;
-        let dt = p.step_s;
-        let (mut s, mut v) = (s0, ego.vx.max(0.0));
-        let (mut lead_s, lead_v) = lead.map_or((path.length(), 0.0), |l| l);
-        self.states.clear();
-        self.states.push(ego);
-        let step_us = (dt * 1e6).round() as i64;
-        for k in 1..=n {
-            let target = map
-                .lane(path.lane_at(s))
-                .speed_limit
-                .unwrap_or(p.target_velocity);
-            let gap = lead_s - (s + veh.front_length - d);
-            let a = idm_accel(&p, v, target, gap, lead_v);
-            s += v * dt;
-            v = (v + a * dt).max(0.0);
-            lead_s += lead_v * dt;
-            let pose = path.pose_at(s.min(path.length()));
-            self.states.push(EgoState {
-                time_us: ego.time_us + k as i64 * step_us,
-                x: pose.x - d * pose.heading.cos(),
-                y: pose.y - d * pose.heading.sin(),
-                heading: pose.heading,
-                vx: v,
-                ax: a,
-                ..Default::default()
-            });
-        }
+        let line = RollOut {
+            s0,
+            lead,
+            fraction: 1.0,
+            offset: 0.0,
+            steps: n,
+        };
+        line.run(path, map, &p, ego, &mut self.states);
         out.assign(&self.states)
             .map_err(|source| PlanError::Trajectory {
                 planner: "idm".into(),

@@ -11,7 +11,7 @@
 //! (5 progress + 5 TTC + 2 comfort) / 12 with progress normalised by the best proposal, TTC
 //! 1 when no projected contact within 1 s, comfort 1 within nuPlan's bounds.
 
-use super::idm::{build_path, idm_accel, nearest_lead};
+use super::idm::{build_path, nearest_lead, RollOut};
 use super::{IdmPlannerParams, PlanError, Planner, PlannerInput};
 use crate::dynamics::{KinematicBicycle, MotionModel};
 use crate::geometry::{OrientedBox, Pose};
@@ -86,60 +86,6 @@ impl PdmClosed {
             ..Self::default()
         }
     }
-
-    /// IDM roll-out along `path` offset by `offset`, `n` steps, into `out` (rear-axle states).
-    #[allow(clippy::too_many_arguments)]
-    fn rollout(
-        path: &Path,
-        input: &PlannerInput,
-        p: &IdmPlannerParams,
-        ego: &EgoState,
-        s0: f64,
-        lead: Option<(f64, f64)>,
-        fraction: f64,
-        offset: f64,
-        n: usize,
-        out: &mut Vec<EgoState>,
-    ) {
-        let veh = VehicleParameters::pacifica();
-        let d = veh.rear_axle_to_center;
-        let map = &input.scenario.map;
-        let dt = p.step_s;
-        let step_us = (dt * 1e6).round() as i64;
-        let (mut s, mut v) = (s0, ego.vx.max(0.0));
-        let (mut lead_s, lead_v) = lead.unwrap_or((path.length(), 0.0));
-        out.clear();
-        // the proposal starts on its (offset) line at the ego's progress, so that the
-        // tracker sees the lateral offset as an error to correct
-        let start = path.offset_pose(s0.min(path.length()), offset);
-        out.push(EgoState {
-            x: start.x - d * start.heading.cos(),
-            y: start.y - d * start.heading.sin(),
-            heading: start.heading,
-            ..*ego
-        });
-        for k in 1..=n {
-            let limit = map
-                .lane(path.lane_at(s))
-                .speed_limit
-                .unwrap_or(p.target_velocity);
-            let gap = lead_s - (s + veh.front_length - d);
-            let a = idm_accel(p, v, fraction * limit, gap, lead_v);
-            s += v * dt;
-            v = (v + a * dt).max(0.0);
-            lead_s += lead_v * dt;
-            let pose = path.offset_pose(s.min(path.length()), offset);
-            out.push(EgoState {
-                time_us: ego.time_us + k as i64 * step_us,
-                x: pose.x - d * pose.heading.cos(),
-                y: pose.y - d * pose.heading.sin(),
-                heading: pose.heading,
-                vx: v,
-                ax: a,
-                ..Default::default()
-            });
-        }
-    }
 }
 
 /// Constant-velocity box of agent `i` at `t` seconds ahead.
@@ -186,6 +132,17 @@ impl Planner for PdmClosed {
         let c = ego.center(d);
         let s0 = path.line.project([c.x, c.y]).s;
         let front = s0 + veh.front_length - d;
+        // A proposal starts on its (offset) line at the ego's progress, so that the tracker
+        // sees the lateral offset as an error to correct.
+        let on_line = |offset: f64| {
+            let start = path.offset_pose(s0.min(path.length()), offset);
+            EgoState {
+                x: start.x - d * start.heading.cos(),
+                y: start.y - d * start.heading.sin(),
+                heading: start.heading,
+                ..ego
+            }
+        };
         let n = (p.proposal_horizon_s / p.idm.step_s).round() as usize;
         let map = &input.scenario.map;
         let n_agents = input.scenario.agents.len();
@@ -198,18 +155,14 @@ impl Planner for PdmClosed {
             let lead = nearest_lead(input, &path, s0, front, offset);
             leads.push(lead);
             for &fraction in &p.speed_fractions {
-                Self::rollout(
-                    &path,
-                    input,
-                    &p.idm,
-                    &ego,
+                RollOut {
                     s0,
                     lead,
                     fraction,
                     offset,
-                    n,
-                    &mut self.proposal,
-                );
+                    steps: n,
+                }
+                .run(&path, map, &p.idm, on_line(offset), &mut self.proposal);
                 self.traj
                     .assign(&self.proposal)
                     .map_err(|e| err(format!("proposal: {e}")))?;
@@ -338,16 +291,18 @@ impl Planner for PdmClosed {
         let lead = leads[best / p.speed_fractions.len().max(1)];
         // the chosen proposal, extended to the full horizon
         let full = (p.idm.horizon_s / p.idm.step_s).round() as usize;
-        Self::rollout(
-            &path,
-            input,
-            &p.idm,
-            &ego,
+        RollOut {
             s0,
             lead,
-            chosen.speed_fraction,
-            chosen.offset,
-            full,
+            fraction: chosen.speed_fraction,
+            offset: chosen.offset,
+            steps: full,
+        }
+        .run(
+            &path,
+            map,
+            &p.idm,
+            on_line(chosen.offset),
             &mut self.proposal,
         );
         out.assign(&self.proposal)
