@@ -69,6 +69,20 @@ pub trait Planner: Send {
     fn plan(&mut self, input: &PlannerInput, out: &mut Trajectory) -> Result<(), PlanError>;
 }
 
+/// Plans a whole batch of episodes in one call (a neural network's forward pass over the
+/// batch). The vectorized environment gives such a planner every episode that needs a plan
+/// at a step, in env order.
+pub trait BatchPlanner: Send {
+    /// The planner's name.
+    fn name(&self) -> &str;
+    /// Writes `outs[i]` for `inputs[i]` (equal lengths).
+    fn plan_batch(
+        &mut self,
+        inputs: &[PlannerInput<'_>],
+        outs: &mut [&mut Trajectory],
+    ) -> Result<(), PlanError>;
+}
+
 /// nuPlan's log-replay planner (`LogFuturePlanner`): the logged ego state at the current
 /// time followed by the logged states of the next 8 s, wherever the simulated ego is.
 #[derive(Debug, Clone, Copy, Default)]

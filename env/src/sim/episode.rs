@@ -1,0 +1,319 @@
+//! One scenario in closed loop, stepped iteration by iteration: the state that
+//! [`simulate`](super::simulate) loops over and the RL environment steps.
+//!
+//! An iteration is [`Episode::plan`] (the planner sees the history buffer, map, route and
+//! lights and writes its trajectory) followed by [`Episode::advance`] with the next ego
+//! state (from a controller, the log, or an RL action through a motion model), which moves
+//! the agents and appends to the history. The history buffer the planner sees is a window of
+//! the last [`HISTORY_ENTRIES`] entries kept in reused storage, so stepping allocates
+//! nothing once warm (with log-replay agents); the full run is recorded only when asked.
+
+use super::{AgentInfo, SimError, SimMode, SimulationHistory};
+use crate::agents::{IdmAgents, IdmParams};
+use crate::planner::{Planner, PlannerInput, HISTORY_ENTRIES};
+use crate::scenario::{AgentState, LightState, Scenario};
+use crate::state::{us_to_s, EgoState};
+use crate::trajectory::Trajectory;
+
+/// Rows the history window holds before it slides back (twice the planner's window).
+const WINDOW_CAPACITY: usize = 2 * HISTORY_ENTRIES;
+
+/// The full record of a run, kept when [`Episode::reset`] is asked to record.
+#[derive(Debug, Clone, Default)]
+struct Recording {
+    ego: Vec<EgoState>,
+    agents: Vec<Vec<AgentState>>,
+    plans: Vec<Trajectory>,
+}
+
+/// The closed-loop state of one scenario run.
+#[derive(Debug, Clone, Default)]
+pub struct Episode {
+    first: usize,
+    iterations: usize,
+    start: usize,
+    k: usize,
+    ego: EgoState,
+    ego_window: Vec<EgoState>,
+    /// Rows `..rows` are the window, oldest first; rows beyond keep their capacity.
+    agent_window: Vec<Vec<AgentState>>,
+    rows: usize,
+    idm: Option<IdmAgents>,
+    lights: Vec<(u32, LightState)>,
+    trajectory: Trajectory,
+    planned: bool,
+    recording: Option<Recording>,
+}
+
+impl Episode {
+    /// An episode that has not started (call [`Episode::reset`]).
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Starts `scenario` at iteration `start` (0 for a full run) in `mode`. The ego starts at
+    /// its logged state, or at `ego` when given (a perturbed start); the history buffer holds
+    /// the logged frames before it. With `record`, the whole run is kept for
+    /// [`Episode::history`].
+    pub fn reset(
+        &mut self,
+        scenario: &Scenario,
+        mode: SimMode,
+        start: usize,
+        ego: Option<EgoState>,
+        record: bool,
+    ) -> Result<(), SimError> {
+        let first = scenario.history_frames;
+        let n = scenario.iterations;
+        if first + n >= scenario.frames() {
+            return Err(SimError::TooShort {
+                frames: scenario.frames(),
+                needed: first + n + 1,
+                iterations: n,
+            });
+        }
+        let start = start.min(n.saturating_sub(1));
+        self.first = first;
+        self.iterations = n;
+        self.start = start;
+        self.k = start;
+        self.planned = false;
+        let frame = first + start;
+        self.ego = ego.unwrap_or(scenario.ego[frame]);
+        let h0 = (frame + 1).saturating_sub(HISTORY_ENTRIES);
+        self.ego_window.clear();
+        self.ego_window.extend_from_slice(&scenario.ego[h0..=frame]);
+        if let Some(last) = self.ego_window.last_mut() {
+            *last = self.ego;
+        }
+        self.rows = 0;
+        for f in h0..=frame {
+            self.push_log_row(scenario, f);
+        }
+        self.idm = (mode == SimMode::ClosedLoopReactive)
+            .then(|| IdmAgents::new(scenario, frame, &self.ego, IdmParams::default()));
+        if let Some(idm) = &self.idm {
+            // the first iteration sees the snapped IDM vehicles
+            idm.row(scenario, frame, &mut self.agent_window[self.rows - 1]);
+        }
+        self.lights.clear();
+        self.lights.extend(
+            scenario
+                .traffic_lights
+                .iter()
+                .map(|t| (t.light, t.states[frame])),
+        );
+        self.recording = record.then(|| Recording {
+            ego: vec![self.ego],
+            agents: vec![self.agent_window[self.rows - 1].clone()],
+            plans: Vec::new(),
+        });
+        Ok(())
+    }
+
+    /// The current iteration (from `start` to [`Episode::iterations`]).
+    pub fn iteration(&self) -> usize {
+        self.k
+    }
+
+    /// The iteration the run started at.
+    pub fn start_iteration(&self) -> usize {
+        self.start
+    }
+
+    /// The scenario's number of iterations.
+    pub fn iterations(&self) -> usize {
+        self.iterations
+    }
+
+    /// Whether the last iteration has been reached.
+    pub fn is_over(&self) -> bool {
+        self.k >= self.iterations
+    }
+
+    /// The scenario frame of the current iteration.
+    pub fn frame(&self) -> usize {
+        self.first + self.k
+    }
+
+    /// The current ego state.
+    pub fn ego(&self) -> &EgoState {
+        &self.ego
+    }
+
+    /// The agents' current states (one per scenario agent, `valid = false` where absent).
+    pub fn agents(&self) -> &[AgentState] {
+        &self.agent_window[self.rows - 1]
+    }
+
+    /// The current trajectory (the plan of the current iteration once [`Episode::plan`] ran).
+    pub fn trajectory(&self) -> &Trajectory {
+        &self.trajectory
+    }
+
+    /// The log times of the current and the next iteration [us].
+    pub fn step_times(&self, scenario: &Scenario) -> (i64, i64) {
+        let frame = self.frame();
+        (scenario.ego[frame].time_us, scenario.ego[frame + 1].time_us)
+    }
+
+    /// Time of the current iteration from iteration 0 [s].
+    fn time_s(&self, scenario: &Scenario) -> f64 {
+        us_to_s(scenario.ego[self.frame()].time_us - scenario.ego[self.first].time_us)
+    }
+
+    /// The planner's input for the current iteration and the trajectory buffer it writes to
+    /// (for planners that plan a whole batch of episodes in one call; then call
+    /// [`Episode::accept_plan`]).
+    pub fn planner_io<'a>(
+        &'a mut self,
+        scenario: &'a Scenario,
+    ) -> (PlannerInput<'a>, &'a mut Trajectory) {
+        let from = self.ego_window.len().saturating_sub(HISTORY_ENTRIES);
+        let rows_from = self.rows.saturating_sub(HISTORY_ENTRIES);
+        let input = PlannerInput {
+            iteration: self.k,
+            time_us: scenario.ego[self.first + self.k].time_us,
+            scenario,
+            frame: self.first + self.k,
+            ego_history: &self.ego_window[from..],
+            agent_history: &self.agent_window[rows_from..self.rows],
+            traffic_lights: &self.lights,
+        };
+        (input, &mut self.trajectory)
+    }
+
+    /// Plans the current iteration with `planner` and checks that the plan covers the step.
+    pub fn plan(&mut self, scenario: &Scenario, planner: &mut dyn Planner) -> Result<(), SimError> {
+        let (k, time_s) = (self.k, self.time_s(scenario));
+        let (input, out) = self.planner_io(scenario);
+        planner.plan(&input, out).map_err(|source| SimError::Plan {
+            iteration: k,
+            time_s,
+            source,
+        })?;
+        self.accept_plan(scenario)
+    }
+
+    /// Checks the trajectory written through [`Episode::planner_io`] (it must cover the
+    /// current and the next iteration's times) and records it.
+    pub fn accept_plan(&mut self, scenario: &Scenario) -> Result<(), SimError> {
+        let (now, next) = self.step_times(scenario);
+        self.trajectory
+            .check_covers(now)
+            .and_then(|_| self.trajectory.check_covers(next))
+            .map_err(|e| SimError::Control {
+                iteration: self.k,
+                time_s: self.time_s(scenario),
+                source: e.into(),
+            })?;
+        if let Some(r) = &mut self.recording {
+            r.plans.push(self.trajectory.clone());
+        }
+        self.planned = true;
+        Ok(())
+    }
+
+    /// Ends the current iteration: the ego moves to `next` (its state at the next
+    /// iteration's time), the agents step, the history grows by one entry.
+    pub fn advance(&mut self, scenario: &Scenario, next: EgoState) -> Result<(), SimError> {
+        debug_assert!(self.planned, "Episode::plan runs before Episode::advance");
+        if !next.is_finite() {
+            return Err(SimError::NonFinite {
+                iteration: self.k + 1,
+            });
+        }
+        let frame = self.frame();
+        let ego_now = self.ego;
+        self.ego = next;
+        if self.ego_window.len() == WINDOW_CAPACITY {
+            self.ego_window.copy_within(HISTORY_ENTRIES.., 0);
+            self.ego_window.truncate(WINDOW_CAPACITY - HISTORY_ENTRIES);
+        }
+        self.ego_window.push(next);
+        if let Some(idm) = self.idm.as_mut() {
+            let dt = us_to_s(scenario.ego[frame + 1].time_us - scenario.ego[frame].time_us);
+            idm.step(scenario, frame, &ego_now, &self.lights, dt);
+            let row = self.next_row();
+            if let Some(idm) = &self.idm {
+                idm.row(scenario, frame + 1, &mut self.agent_window[row]);
+            }
+        } else {
+            self.push_log_row(scenario, frame + 1);
+        }
+        self.k += 1;
+        self.planned = false;
+        let frame = self.frame();
+        for (slot, t) in self.lights.iter_mut().zip(&scenario.traffic_lights) {
+            slot.1 = t.states[frame];
+        }
+        if let Some(r) = &mut self.recording {
+            r.ego.push(next);
+            r.agents.push(self.agent_window[self.rows - 1].clone());
+        }
+        Ok(())
+    }
+
+    /// Makes room for one more agent row at the end of the window and returns its index.
+    fn next_row(&mut self) -> usize {
+        if self.rows == WINDOW_CAPACITY {
+            // slide: the newest rows move to the front; only the Vec headers move
+            self.agent_window
+                .rotate_left(WINDOW_CAPACITY - HISTORY_ENTRIES + 1);
+            self.rows = HISTORY_ENTRIES - 1;
+        }
+        if self.agent_window.len() == self.rows {
+            self.agent_window.push(Vec::new());
+        }
+        self.rows += 1;
+        self.rows - 1
+    }
+
+    /// Appends the logged agent states of `frame` to the window.
+    fn push_log_row(&mut self, scenario: &Scenario, frame: usize) {
+        let row = self.next_row();
+        let out = &mut self.agent_window[row];
+        out.clear();
+        out.extend(scenario.agents.iter().map(|a| a.states[frame]));
+    }
+
+    /// The recorded run from the start iteration to the current one (`None` unless
+    /// [`Episode::reset`] was asked to record).
+    pub fn history(&self, scenario: &Scenario) -> Option<SimulationHistory> {
+        let r = self.recording.as_ref()?;
+        Some(SimulationHistory {
+            dt_us: scenario.dt_us,
+            first_frame: self.first + self.start,
+            ego: r.ego.clone(),
+            agent_info: agent_info(scenario),
+            agents: r.agents.clone(),
+            plans: r.plans.clone(),
+        })
+    }
+
+    /// Like [`Episode::history`], moving the record out instead of copying it.
+    pub fn take_history(&mut self, scenario: &Scenario) -> Option<SimulationHistory> {
+        let r = self.recording.take()?;
+        Some(SimulationHistory {
+            dt_us: scenario.dt_us,
+            first_frame: self.first + self.start,
+            ego: r.ego,
+            agent_info: agent_info(scenario),
+            agents: r.agents,
+            plans: r.plans,
+        })
+    }
+}
+
+fn agent_info(scenario: &Scenario) -> Vec<AgentInfo> {
+    scenario
+        .agents
+        .iter()
+        .map(|a| AgentInfo {
+            id: a.id,
+            kind: a.kind,
+            length: a.length,
+            width: a.width,
+        })
+        .collect()
+}
