@@ -15,6 +15,7 @@ pub mod map;
 pub mod metrics;
 pub mod planner;
 pub mod render;
+pub mod rl;
 pub mod scenario;
 pub mod sim;
 pub mod state;

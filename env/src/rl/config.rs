@@ -1,0 +1,316 @@
+//! The environment's configuration: vehicle, agents, action scaling, observation, reward
+//! weights, termination, autoreset, episode sampling and start-state perturbation. Every
+//! field has the default documented in `docs/rl-env.md`; the whole struct is serde so that
+//! checkpoints and the Python bindings carry it.
+
+use super::{AutoresetMode, RlError};
+use crate::dynamics::{ActuatorConfig, VehicleModel};
+use serde::{Deserialize, Serialize};
+
+/// How actions in [-1, 1] map to physical commands.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ActionConfig {
+    /// Acceleration at action 1 [m/s^2] (action -1 gives minus this).
+    pub accel_scale: f64,
+    /// Steering rate at action 1 [rad/s].
+    pub steering_rate_scale: f64,
+}
+
+impl Default for ActionConfig {
+    fn default() -> Self {
+        Self {
+            accel_scale: 5.0,
+            steering_rate_scale: 1.0,
+        }
+    }
+}
+
+/// What the observation holds (beyond the fixed part: the plan and the ego state).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ObservationConfig {
+    /// Times ahead of the current iteration at which the plan is sampled [s].
+    pub plan_times_s: Vec<f64>,
+    /// Number of nearest agents to include (0 = none).
+    pub agents: usize,
+    /// Only agents within this distance of the ego are included [m].
+    pub agent_radius_m: f64,
+    /// Number of points of the nearest lane's centre line ahead of the ego (0 = none).
+    pub lane_points: usize,
+    /// Spacing of the lane points [m].
+    pub lane_spacing_m: f64,
+}
+
+impl Default for ObservationConfig {
+    fn default() -> Self {
+        let mut plan_times_s: Vec<f64> = (1..=10).map(|i| f64::from(i) / 10.0).collect();
+        plan_times_s.extend([1.5, 2.0, 3.0, 4.0]);
+        Self {
+            plan_times_s,
+            agents: 0,
+            agent_radius_m: 50.0,
+            lane_points: 0,
+            lane_spacing_m: 2.0,
+        }
+    }
+}
+
+/// The reward's weights and thresholds (the paper's table by default).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RewardWeights {
+    /// Weight of `exp(-tracking_scale * ||p - p*||)`.
+    pub tracking: f64,
+    /// The tracking term's scale [1/m].
+    pub tracking_scale: f64,
+    /// Weight of `||u||^2` (normalised action).
+    pub action: f64,
+    /// Weight of `||u - u_prev||^2` (normalised actions of consecutive steps).
+    pub action_rate: f64,
+    /// Weight of `1(a_x > accel_threshold)`.
+    pub accel_limit: f64,
+    /// Longitudinal acceleration bound [m/s^2].
+    pub accel_threshold: f64,
+    /// Weight of `1(|jerk| > jerk_threshold)`.
+    pub jerk_limit: f64,
+    /// Longitudinal jerk bound [m/s^3].
+    pub jerk_threshold: f64,
+    /// Weight of `1(|yaw rate| > yaw_rate_threshold)`.
+    pub yaw_rate: f64,
+    /// Yaw-rate bound [rad/s].
+    pub yaw_rate_threshold: f64,
+}
+
+impl Default for RewardWeights {
+    fn default() -> Self {
+        Self {
+            tracking: 1.0,
+            tracking_scale: 15.0,
+            action: -0.01,
+            action_rate: -0.1,
+            accel_limit: -1.0,
+            accel_threshold: 2.4,
+            jerk_limit: -1.0,
+            jerk_threshold: 4.0,
+            yaw_rate: -0.5,
+            yaw_rate_threshold: 0.95,
+        }
+    }
+}
+
+/// When an episode ends before its scenario does.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TerminationConfig {
+    /// Terminate when the ego's rear axle is farther than this from the planned position
+    /// for the same time [m] (`None`: never).
+    pub max_deviation_m: Option<f64>,
+    /// Terminate at an at-fault collision (nuPlan's classes; a lateral contact counts as
+    /// at fault).
+    pub collision: bool,
+    /// Terminate when a corner of the ego leaves the drivable area by more than
+    /// `off_road_margin_m` (costs about 3 us a step: off by default).
+    pub off_road: bool,
+    /// Margin of the off-road test [m] (nuPlan's drivable-area compliance uses 0.3).
+    pub off_road_margin_m: f64,
+}
+
+impl Default for TerminationConfig {
+    fn default() -> Self {
+        Self {
+            max_deviation_m: Some(4.0),
+            collision: true,
+            off_road: false,
+            off_road_margin_m: 0.3,
+        }
+    }
+}
+
+/// How each env picks its next scenario.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EpisodeOrder {
+    /// Uniformly at random from the env's seeded generator.
+    #[default]
+    Random,
+    /// Env `i` runs scenarios `i, i + N, i + 2N, ...` (wrapping), for evaluation.
+    Sequential,
+}
+
+/// Random offsets of the start state (uniform in `[-x, x]` for each bound), to teach
+/// recovery.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Perturbation {
+    /// Lateral offset bound [m].
+    pub lateral_m: f64,
+    /// Heading offset bound [rad].
+    pub heading_rad: f64,
+    /// Speed offset bound [m/s] (the speed stays non-negative).
+    pub speed_mps: f64,
+}
+
+impl Default for Perturbation {
+    fn default() -> Self {
+        Self {
+            lateral_m: 0.5,
+            heading_rad: 0.1,
+            speed_mps: 1.0,
+        }
+    }
+}
+
+/// The whole configuration of a [`VecEnv`](super::VecEnv).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EnvConfig {
+    /// Vehicle model by name (`kinematic`, `dynamic`).
+    pub vehicle_model: String,
+    /// Actuator stage before the vehicle model (none by default).
+    pub actuator: ActuatorConfig,
+    /// IDM agents (reactive) instead of log replay.
+    pub reactive_agents: bool,
+    /// Action scaling.
+    pub action: ActionConfig,
+    /// Observation contents.
+    pub observation: ObservationConfig,
+    /// Reward weights.
+    pub reward: RewardWeights,
+    /// Termination.
+    pub termination: TerminationConfig,
+    /// Autoreset mode.
+    pub autoreset: AutoresetMode,
+    /// Scenario sampling.
+    pub order: EpisodeOrder,
+    /// Start episodes at a uniformly random iteration of their scenario (instead of 0).
+    pub random_start: bool,
+    /// Start-state perturbation (none by default).
+    pub perturbation: Option<Perturbation>,
+    /// Compute nuPlan's closed-loop score of full episodes (records the run; allocates).
+    pub episode_metrics: bool,
+}
+
+impl Default for EnvConfig {
+    fn default() -> Self {
+        Self {
+            vehicle_model: "kinematic".into(),
+            actuator: ActuatorConfig::default(),
+            reactive_agents: false,
+            action: ActionConfig::default(),
+            observation: ObservationConfig::default(),
+            reward: RewardWeights::default(),
+            termination: TerminationConfig::default(),
+            autoreset: AutoresetMode::NextStep,
+            order: EpisodeOrder::Random,
+            random_start: false,
+            perturbation: None,
+            episode_metrics: false,
+        }
+    }
+}
+
+fn bad(field: &'static str, problem: impl Into<String>) -> RlError {
+    RlError::Config {
+        field,
+        problem: problem.into(),
+    }
+}
+
+fn positive(field: &'static str, v: f64) -> Result<(), RlError> {
+    if v > 0.0 && v.is_finite() {
+        Ok(())
+    } else {
+        Err(bad(field, format!("must be a positive number, got {v}")))
+    }
+}
+
+fn non_negative(field: &'static str, v: f64) -> Result<(), RlError> {
+    if v >= 0.0 && v.is_finite() {
+        Ok(())
+    } else {
+        Err(bad(
+            field,
+            format!("must be a non-negative number, got {v}"),
+        ))
+    }
+}
+
+impl EnvConfig {
+    /// Checks every field; the error names the first bad one.
+    pub fn validate(&self) -> Result<(), RlError> {
+        self.vehicle()?;
+        self.actuator
+            .validate()
+            .map_err(|e| bad("actuator", e.to_string()))?;
+        positive("action.accel_scale", self.action.accel_scale)?;
+        positive(
+            "action.steering_rate_scale",
+            self.action.steering_rate_scale,
+        )?;
+        let o = &self.observation;
+        if o.plan_times_s.is_empty() {
+            return Err(bad("observation.plan_times_s", "must not be empty"));
+        }
+        for &t in &o.plan_times_s {
+            if !(t.is_finite() && (0.0..=8.0).contains(&t)) {
+                return Err(bad(
+                    "observation.plan_times_s",
+                    format!("times must lie in [0, 8] s (the planners' horizon), got {t}"),
+                ));
+            }
+        }
+        if o.agents > 64 {
+            return Err(bad("observation.agents", "at most 64"));
+        }
+        if o.lane_points > 64 {
+            return Err(bad("observation.lane_points", "at most 64"));
+        }
+        positive("observation.agent_radius_m", o.agent_radius_m)?;
+        positive("observation.lane_spacing_m", o.lane_spacing_m)?;
+        let r = &self.reward;
+        for (name, v) in [
+            ("reward.tracking", r.tracking),
+            ("reward.action", r.action),
+            ("reward.action_rate", r.action_rate),
+            ("reward.accel_limit", r.accel_limit),
+            ("reward.jerk_limit", r.jerk_limit),
+            ("reward.yaw_rate", r.yaw_rate),
+        ] {
+            if !v.is_finite() {
+                return Err(bad(name, format!("must be finite, got {v}")));
+            }
+        }
+        non_negative("reward.tracking_scale", r.tracking_scale)?;
+        positive("reward.accel_threshold", r.accel_threshold)?;
+        positive("reward.jerk_threshold", r.jerk_threshold)?;
+        positive("reward.yaw_rate_threshold", r.yaw_rate_threshold)?;
+        if let Some(d) = self.termination.max_deviation_m {
+            positive("termination.max_deviation_m", d)?;
+        }
+        non_negative(
+            "termination.off_road_margin_m",
+            self.termination.off_road_margin_m,
+        )?;
+        if let Some(p) = &self.perturbation {
+            non_negative("perturbation.lateral_m", p.lateral_m)?;
+            non_negative("perturbation.heading_rad", p.heading_rad)?;
+            non_negative("perturbation.speed_mps", p.speed_mps)?;
+        }
+        Ok(())
+    }
+
+    /// The vehicle model named by `vehicle_model`.
+    pub fn vehicle(&self) -> Result<VehicleModel, RlError> {
+        VehicleModel::from_name(&self.vehicle_model).ok_or_else(|| {
+            bad(
+                "vehicle_model",
+                format!(
+                    "must be one of {}, got `{}`",
+                    VehicleModel::NAMES.join(", "),
+                    self.vehicle_model
+                ),
+            )
+        })
+    }
+}

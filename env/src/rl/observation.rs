@@ -1,0 +1,188 @@
+//! The observation: the plan ahead and the ego state, in the ego's rear-axle frame, plus
+//! the optional nearby agents and lane points (layout in `docs/rl-env.md`, versioned by
+//! [`OBSERVATION_VERSION`] and named exactly by [`observation_layout`]).
+//!
+//! Row layout (f32), in this order:
+//! - for each time `t` of `plan_times_s`: the plan at `now + t` (clamped to the plan's end):
+//!   `x, y` (ego frame) [m], `cos, sin` of the heading relative to the ego, speed [m/s];
+//! - the ego: longitudinal speed [m/s], acceleration [m/s^2], steering angle [rad], yaw
+//!   rate [rad/s];
+//! - the previous action (normalised, 0 at an episode's start);
+//! - `agents` nearest agents within `agent_radius_m`, nearest first: `x, y`, `cos, sin` of
+//!   the relative heading, `vx, vy` (ego frame) [m/s], length, width [m], `1` (present);
+//!   absent slots are all 0;
+//! - `lane_points` points of the nearest lane's centre line ahead of the ego, every
+//!   `lane_spacing_m` along it (following its first successor): `x, y`, `1` (present).
+
+use super::ObservationConfig;
+use crate::geometry::{wrap_angle, Pose};
+use crate::scenario::Scenario;
+use crate::state::EgoState;
+use crate::trajectory::Trajectory;
+
+/// Version of the observation layout; bumped whenever the meaning of a row changes.
+pub const OBSERVATION_VERSION: &str = "gapsim-obs/1";
+
+const PLAN_FEATURES: usize = 5;
+const EGO_FEATURES: usize = 4;
+const ACTION_FEATURES: usize = 2;
+const AGENT_FEATURES: usize = 9;
+const LANE_FEATURES: usize = 3;
+const MAX_AGENTS: usize = 64;
+
+/// Length of an observation row under `config`.
+pub fn observation_size(config: &ObservationConfig) -> usize {
+    config.plan_times_s.len() * PLAN_FEATURES
+        + EGO_FEATURES
+        + ACTION_FEATURES
+        + config.agents * AGENT_FEATURES
+        + config.lane_points * LANE_FEATURES
+}
+
+/// The exact name of the layout under `config`: the version and the configuration. Two
+/// observations mean the same thing exactly when their layouts are equal; checkpoints store
+/// it and refuse to drive an env of another layout.
+pub fn observation_layout(config: &ObservationConfig) -> String {
+    format!(
+        "{OBSERVATION_VERSION} {}",
+        serde_json::to_string(config).expect("the observation config serialises")
+    )
+}
+
+/// Everything an observation is computed from.
+pub(crate) struct ObservationInput<'a> {
+    pub scenario: &'a Scenario,
+    pub ego: &'a EgoState,
+    pub agents: &'a [crate::scenario::AgentState],
+    pub plan: &'a Trajectory,
+    pub now_us: i64,
+    pub prev_action: [f64; 2],
+}
+
+/// Writes the observation row for `input` into `out` (`observation_size(config)` long).
+pub(crate) fn write_observation(
+    config: &ObservationConfig,
+    input: &ObservationInput,
+    out: &mut [f32],
+) {
+    debug_assert_eq!(out.len(), observation_size(config));
+    let ego = input.ego;
+    let frame = ego.rear_axle();
+    let mut w = Writer { out, at: 0 };
+    let (start, end) = (input.plan.start_us(), input.plan.end_us());
+    for &t in &config.plan_times_s {
+        let time = (input.now_us + (t * 1e6).round() as i64).clamp(start, end);
+        match input.plan.state_at(time) {
+            Ok(p) => {
+                let (x, y) = frame.to_local(p.x, p.y);
+                let dh = wrap_angle(p.heading - ego.heading);
+                w.push(&[x, y, dh.cos(), dh.sin(), p.vx]);
+            }
+            Err(_) => w.push(&[0.0; PLAN_FEATURES]),
+        }
+    }
+    w.push(&[ego.vx, ego.ax, ego.steering_angle, ego.yaw_rate]);
+    w.push(&input.prev_action);
+    if config.agents > 0 {
+        write_agents(config, input, &frame, &mut w);
+    }
+    if config.lane_points > 0 {
+        write_lane(config, input.scenario, &frame, &mut w);
+    }
+    debug_assert_eq!(w.at, w.out.len());
+}
+
+struct Writer<'a> {
+    out: &'a mut [f32],
+    at: usize,
+}
+
+impl Writer<'_> {
+    fn push(&mut self, values: &[f64]) {
+        for (o, &v) in self.out[self.at..self.at + values.len()]
+            .iter_mut()
+            .zip(values)
+        {
+            *o = v as f32;
+        }
+        self.at += values.len();
+    }
+}
+
+fn write_agents(
+    config: &ObservationConfig,
+    input: &ObservationInput,
+    frame: &Pose,
+    w: &mut Writer,
+) {
+    let k = config.agents.min(MAX_AGENTS);
+    let r2 = config.agent_radius_m * config.agent_radius_m;
+    // the k nearest, by insertion into a fixed array (no allocation)
+    let mut best = [(f64::INFINITY, usize::MAX); MAX_AGENTS];
+    let mut found = 0;
+    for (i, a) in input.agents.iter().enumerate() {
+        if !a.valid {
+            continue;
+        }
+        let d2 = (a.x - frame.x).powi(2) + (a.y - frame.y).powi(2);
+        if d2 > r2 || (found == k && d2 >= best[k - 1].0) {
+            continue;
+        }
+        let mut j = found.min(k - 1);
+        while j > 0 && best[j - 1].0 > d2 {
+            best[j] = best[j - 1];
+            j -= 1;
+        }
+        best[j] = (d2, i);
+        found = (found + 1).min(k);
+    }
+    let (s, c) = frame.heading.sin_cos();
+    for &(_, i) in &best[..found] {
+        let a = &input.agents[i];
+        let track = &input.scenario.agents[i];
+        let (x, y) = frame.to_local(a.x, a.y);
+        let dh = wrap_angle(a.heading - frame.heading);
+        let (vx, vy) = (c * a.vx + s * a.vy, -s * a.vx + c * a.vy);
+        w.push(&[
+            x,
+            y,
+            dh.cos(),
+            dh.sin(),
+            vx,
+            vy,
+            track.length,
+            track.width,
+            1.0,
+        ]);
+    }
+    for _ in found..config.agents {
+        w.push(&[0.0; AGENT_FEATURES]);
+    }
+}
+
+fn write_lane(config: &ObservationConfig, scenario: &Scenario, frame: &Pose, w: &mut Writer) {
+    let map = &scenario.map;
+    let mut written = 0;
+    if let Some((mut lane, pr)) = map.nearest_lane([frame.x, frame.y], 5.0) {
+        let mut s = pr.s;
+        'points: while written < config.lane_points {
+            s += config.lane_spacing_m;
+            let mut line = &map.lane(lane).baseline;
+            while s > line.length() {
+                let Some(&next) = map.lane(lane).successors.first() else {
+                    break 'points;
+                };
+                s -= line.length();
+                lane = next;
+                line = &map.lane(lane).baseline;
+            }
+            let p = line.point_at(s);
+            let (x, y) = frame.to_local(p[0], p[1]);
+            w.push(&[x, y, 1.0]);
+            written += 1;
+        }
+    }
+    for _ in written..config.lane_points {
+        w.push(&[0.0; LANE_FEATURES]);
+    }
+}

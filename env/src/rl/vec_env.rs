@@ -1,0 +1,783 @@
+//! [`VecEnv`]: N closed-loop episodes stepped together over reused struct-of-arrays buffers,
+//! in parallel with rayon (each env's work depends only on its own state and seeded
+//! generator, so results do not depend on the thread count).
+
+use super::observation::{write_observation, ObservationInput};
+use super::{
+    observation_layout, observation_size, AutoresetMode, DoneReason, EnvConfig, EpisodeOrder,
+    EpisodeStats, RewardTerms, RlError, StepView, VectorEnv, REWARD_TERMS,
+};
+use crate::dynamics::{Actuator, Command, MotionModel, VehicleModel};
+use crate::geometry::{wrap_angle, OrientedBox, Pose};
+use crate::metrics::closed_loop_score;
+use crate::planner::{BatchPlanner, LogReplay, Planner, PlannerInput};
+use crate::scenario::{AgentKind, AgentState, Scenario};
+use crate::sim::{Episode, SimMode};
+use crate::state::{us_to_s, EgoState};
+use crate::trajectory::Trajectory;
+use crate::vehicle::VehicleParameters;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use std::sync::Arc;
+
+/// Builds the planner of an episode on a scenario (called at every episode start, since
+/// planners such as PDM-Closed keep per-scenario state).
+pub type PlannerFactory = Arc<dyn Fn(&Scenario) -> Box<dyn Planner> + Send + Sync>;
+
+/// The frozen planner of the environment.
+pub enum EnvPlanner {
+    /// One planner per episode, planning in parallel.
+    PerEpisode(PlannerFactory),
+    /// One planner for the whole batch: every episode that needs a plan at a step, in one
+    /// call (a neural network).
+    Batched(Box<dyn BatchPlanner>),
+}
+
+impl EnvPlanner {
+    /// nuPlan's log-replay planner for every episode.
+    pub fn log_replay() -> Self {
+        Self::PerEpisode(Arc::new(|_: &Scenario| {
+            Box::new(LogReplay) as Box<dyn Planner>
+        }))
+    }
+
+    /// The planner's name.
+    pub fn name(&self, scenarios: &[Scenario]) -> String {
+        match self {
+            Self::PerEpisode(f) => scenarios
+                .first()
+                .map_or_else(|| "unknown".into(), |s| f(s).name().to_owned()),
+            Self::Batched(p) => p.name().to_owned(),
+        }
+    }
+}
+
+/// Below this many envs the step runs on the calling thread.
+const PARALLEL_MIN_ENVS: usize = 16;
+/// Envs per rayon task.
+const ENVS_PER_TASK: usize = 8;
+/// Scenarios tried when an episode cannot start on the one drawn.
+const START_ATTEMPTS: usize = 16;
+/// Ego or track speed at or below which it counts as stopped (nuPlan's collision classes).
+const STOPPED_SPEED: f64 = 0.05;
+/// A track whose centre is more than this far off the ego heading hits it from behind.
+const BEHIND_ANGLE: f64 = 150.0 * std::f64::consts::PI / 180.0;
+
+/// The environment-wide state every env reads.
+struct Shared<'a> {
+    scenarios: &'a [Scenario],
+    config: &'a EnvConfig,
+    model: &'a VehicleModel,
+    factory: Option<&'a PlannerFactory>,
+    num_envs: usize,
+    vehicle: VehicleParameters,
+    /// This pass is a reset: only envs marked `force_reset` start over, the others idle.
+    resetting: bool,
+}
+
+/// One env: its episode and the bookkeeping of the episode in progress.
+struct Slot {
+    episode: Episode,
+    planner: Option<Box<dyn Planner>>,
+    actuator: Actuator,
+    rng: ChaCha8Rng,
+    scenario: usize,
+    started: usize,
+    prev_action: [f64; 2],
+    episode_return: f64,
+    length: usize,
+    term_sums: [f64; REWARD_TERMS],
+    needs_reset: bool,
+    force_reset: bool,
+    awaiting_plan: bool,
+    // outputs of the last step
+    reward: f64,
+    terms: RewardTerms,
+    terminated: bool,
+    truncated: bool,
+    finished: Option<EpisodeStats>,
+    error: Option<RlError>,
+}
+
+impl Slot {
+    fn new(config: &EnvConfig) -> Result<Self, RlError> {
+        Ok(Self {
+            episode: Episode::new(),
+            planner: None,
+            actuator: Actuator::new(config.actuator).map_err(|e| RlError::Config {
+                field: "actuator",
+                problem: e.to_string(),
+            })?,
+            rng: ChaCha8Rng::seed_from_u64(0),
+            scenario: 0,
+            started: 0,
+            prev_action: [0.0; 2],
+            episode_return: 0.0,
+            length: 0,
+            term_sums: [0.0; REWARD_TERMS],
+            needs_reset: true,
+            force_reset: false,
+            awaiting_plan: false,
+            reward: 0.0,
+            terms: RewardTerms::default(),
+            terminated: false,
+            truncated: false,
+            finished: None,
+            error: None,
+        })
+    }
+
+    fn reseed(&mut self, seed: u64, env: usize) {
+        self.rng = ChaCha8Rng::seed_from_u64(seed);
+        self.rng.set_stream(env as u64);
+        self.started = 0;
+    }
+
+    fn scenario_of<'a>(&self, sh: &Shared<'a>) -> &'a Scenario {
+        &sh.scenarios[self.scenario]
+    }
+
+    /// Starts a new episode (drawing its scenario, start iteration and perturbation) and,
+    /// with a per-episode planner, plans its first iteration.
+    fn start(&mut self, env: usize, sh: &Shared) -> Result<(), RlError> {
+        let mut last_error = String::new();
+        for _ in 0..START_ATTEMPTS {
+            self.scenario = match sh.config.order {
+                EpisodeOrder::Random => self.rng.random_range(0..sh.scenarios.len()),
+                EpisodeOrder::Sequential => (env + self.started * sh.num_envs) % sh.scenarios.len(),
+            };
+            self.started += 1;
+            match self.try_start(sh) {
+                Ok(()) => {
+                    self.prev_action = [0.0; 2];
+                    self.episode_return = 0.0;
+                    self.length = 0;
+                    self.term_sums = [0.0; REWARD_TERMS];
+                    self.needs_reset = false;
+                    return Ok(());
+                }
+                Err(e) => last_error = e,
+            }
+        }
+        Err(RlError::Reset {
+            env,
+            scenario: self.scenario,
+            reason: last_error,
+        })
+    }
+
+    fn try_start(&mut self, sh: &Shared) -> Result<(), String> {
+        let scenario = self.scenario_of(sh);
+        let config = sh.config;
+        let start = if config.random_start {
+            self.rng.random_range(0..scenario.iterations.max(1))
+        } else {
+            0
+        };
+        let ego = config.perturbation.map(|p| {
+            let frame = scenario.history_frames + start;
+            let mut e = scenario.ego[frame.min(scenario.frames() - 1)];
+            let mut draw = |bound: f64| {
+                if bound > 0.0 {
+                    self.rng.random_range(-bound..=bound)
+                } else {
+                    0.0
+                }
+            };
+            let (lateral, dh, dv) = (draw(p.lateral_m), draw(p.heading_rad), draw(p.speed_mps));
+            let (s, c) = e.heading.sin_cos();
+            e.x -= s * lateral;
+            e.y += c * lateral;
+            e.heading = wrap_angle(e.heading + dh);
+            e.vx = (e.vx + dv).max(0.0);
+            e
+        });
+        let mode = if config.reactive_agents {
+            SimMode::ClosedLoopReactive
+        } else {
+            SimMode::ClosedLoopNonReactive
+        };
+        let record = config.episode_metrics && start == 0;
+        self.episode
+            .reset(scenario, mode, start, ego, record)
+            .map_err(|e| e.to_string())?;
+        self.actuator.reset(self.episode.ego());
+        match sh.factory {
+            Some(factory) => {
+                let planner = self.planner.insert(factory(scenario));
+                self.episode
+                    .plan(scenario, planner.as_mut())
+                    .map_err(|e| e.to_string())?;
+                self.awaiting_plan = false;
+            }
+            None => self.awaiting_plan = true,
+        }
+        Ok(())
+    }
+
+    /// One step of this env under `command` (normalised action `u`), writing the new
+    /// observation (per-episode planners) and the final one where the episode ends.
+    fn step(
+        &mut self,
+        env: usize,
+        sh: &Shared,
+        (command, u): (Command, [f64; 2]),
+        obs: &mut [f32],
+        final_obs: &mut [f32],
+    ) {
+        self.finished = None;
+        self.error = None;
+        self.reward = 0.0;
+        self.terms = RewardTerms::default();
+        self.terminated = false;
+        self.truncated = false;
+        if sh.resetting && !self.force_reset {
+            return;
+        }
+        if sh.resetting || self.needs_reset {
+            self.force_reset = false;
+            if let Err(e) = self.start(env, sh) {
+                self.error = Some(e);
+                return;
+            }
+            if !self.awaiting_plan {
+                self.observe(sh, obs);
+            }
+            return;
+        }
+        let mut done = self.act(sh, command, u);
+        if done.is_none() {
+            if let Some(planner) = self.planner.as_mut() {
+                let scenario = &sh.scenarios[self.scenario];
+                if let Err(e) = self.episode.plan(scenario, planner.as_mut()) {
+                    done = Some((DoneReason::Failure, Some(e.to_string())));
+                }
+            } else {
+                self.awaiting_plan = true;
+            }
+        }
+        let Some((reason, error)) = done else {
+            if !self.awaiting_plan {
+                self.observe(sh, obs);
+            }
+            return;
+        };
+        // the final observation: the new state against the last plan
+        self.observe(sh, final_obs);
+        self.terminated = reason.is_termination();
+        self.truncated = !self.terminated;
+        let scenario = self.scenario_of(sh);
+        let cls = (sh.config.episode_metrics
+            && reason == DoneReason::EndOfScenario
+            && self.episode.start_iteration() == 0)
+            .then(|| self.episode.take_history(scenario))
+            .flatten()
+            .map(|h| closed_loop_score(scenario, &h).score);
+        self.finished = Some(EpisodeStats {
+            env,
+            scenario: self.scenario,
+            episode_return: self.episode_return,
+            length: self.length,
+            terms: self.term_sums,
+            reason,
+            error,
+            cls,
+        });
+        match sh.config.autoreset {
+            AutoresetMode::NextStep => {
+                obs.copy_from_slice(final_obs);
+                self.needs_reset = true;
+            }
+            AutoresetMode::SameStep => match self.start(env, sh) {
+                Ok(()) if !self.awaiting_plan => self.observe(sh, obs),
+                Ok(()) => {}
+                Err(e) => self.error = Some(e),
+            },
+        }
+    }
+
+    /// Applies the command, advances the episode and scores the step; returns why the
+    /// episode ended, if it did.
+    fn act(
+        &mut self,
+        sh: &Shared,
+        command: Command,
+        u: [f64; 2],
+    ) -> Option<(DoneReason, Option<String>)> {
+        let scenario = &sh.scenarios[self.scenario];
+        let (now, next) = self.episode.step_times(scenario);
+        let prev = *self.episode.ego();
+        let applied = self.actuator.apply(command);
+        let state = sh.model.propagate(&prev, applied, next - now);
+        let target = self.episode.trajectory().pose_at(next);
+        if let Err(e) = self.episode.advance(scenario, state) {
+            return Some((DoneReason::Failure, Some(e.to_string())));
+        }
+        let deviation = match target {
+            Ok(p) => (state.x - p.x).hypot(state.y - p.y),
+            Err(e) => return Some((DoneReason::Failure, Some(e.to_string()))),
+        };
+        let config = sh.config;
+        self.terms = RewardTerms::compute(
+            &config.reward,
+            deviation,
+            u,
+            self.prev_action,
+            &state,
+            prev.ax,
+            us_to_s(next - now),
+        );
+        self.reward = self.terms.total();
+        self.episode_return += self.reward;
+        for (sum, t) in self.term_sums.iter_mut().zip(self.terms.0) {
+            *sum += t;
+        }
+        self.length += 1;
+        self.prev_action = u;
+        let t = &config.termination;
+        if t.max_deviation_m.is_some_and(|d| deviation > d) {
+            Some((DoneReason::Deviation, None))
+        } else if t.collision
+            && at_fault_collision(&state, self.episode.agents(), scenario, &sh.vehicle)
+        {
+            Some((DoneReason::Collision, None))
+        } else if t.off_road && off_road(&state, scenario, &sh.vehicle, t.off_road_margin_m) {
+            Some((DoneReason::OffRoad, None))
+        } else if self.episode.is_over() {
+            Some((DoneReason::EndOfScenario, None))
+        } else {
+            None
+        }
+    }
+
+    fn observe(&self, sh: &Shared, out: &mut [f32]) {
+        let scenario = self.scenario_of(sh);
+        let input = ObservationInput {
+            scenario,
+            ego: self.episode.ego(),
+            agents: self.episode.agents(),
+            plan: self.episode.trajectory(),
+            now_us: scenario.ego[self.episode.frame()].time_us,
+            prev_action: self.prev_action,
+        };
+        write_observation(&sh.config.observation, &input, out);
+    }
+}
+
+/// Whether the ego (at `state`) touches an agent in one of nuPlan's at-fault classes
+/// (the ego moving and: a stopped track, or a contact that is not from behind).
+fn at_fault_collision(
+    state: &EgoState,
+    agents: &[AgentState],
+    scenario: &Scenario,
+    vehicle: &VehicleParameters,
+) -> bool {
+    if state.speed() <= STOPPED_SPEED {
+        return false;
+    }
+    let center = state.center(vehicle.rear_axle_to_center);
+    let ego = OrientedBox::new(center, vehicle.length(), vehicle.width);
+    let ego_radius = 0.5 * vehicle.length().hypot(vehicle.width);
+    for (a, track) in agents.iter().zip(&scenario.agents) {
+        if !a.valid {
+            continue;
+        }
+        let reach = ego_radius + 0.5 * track.length.hypot(track.width);
+        let (dx, dy) = (a.x - center.x, a.y - center.y);
+        if dx * dx + dy * dy > reach * reach {
+            continue;
+        }
+        let other = OrientedBox::new(Pose::new(a.x, a.y, a.heading), track.length, track.width);
+        if !ego.intersects(&other) {
+            continue;
+        }
+        let stopped = track.kind == AgentKind::StaticObject || a.vx.hypot(a.vy) <= STOPPED_SPEED;
+        let bearing = wrap_angle((a.y - state.y).atan2(a.x - state.x) - state.heading).abs();
+        if stopped || bearing <= BEHIND_ANGLE {
+            return true;
+        }
+    }
+    false
+}
+
+/// Whether a corner of the ego lies more than `margin` outside the drivable area.
+fn off_road(
+    state: &EgoState,
+    scenario: &Scenario,
+    vehicle: &VehicleParameters,
+    margin: f64,
+) -> bool {
+    let ego = OrientedBox::new(
+        state.center(vehicle.rear_axle_to_center),
+        vehicle.length(),
+        vehicle.width,
+    );
+    ego.corners()
+        .iter()
+        .any(|&c| scenario.map.distance_outside_drivable(c, margin + 1.0) > margin)
+}
+
+/// The vectorized tracking environment (see the module docs of [`crate::rl`]).
+pub struct VecEnv {
+    scenarios: Arc<[Scenario]>,
+    config: EnvConfig,
+    model: VehicleModel,
+    planner: EnvPlanner,
+    slots: Vec<Slot>,
+    obs_size: usize,
+    commands: Vec<(Command, [f64; 2])>,
+    obs: Vec<f32>,
+    final_obs: Vec<f32>,
+    reward: Vec<f32>,
+    terminated: Vec<bool>,
+    truncated: Vec<bool>,
+    terms: Vec<f32>,
+    finished: Vec<EpisodeStats>,
+    was_reset: bool,
+}
+
+impl VecEnv {
+    /// `num_envs` envs over `scenarios` with `planner`, configured by `config`.
+    pub fn new(
+        scenarios: Arc<[Scenario]>,
+        planner: EnvPlanner,
+        num_envs: usize,
+        config: EnvConfig,
+    ) -> Result<Self, RlError> {
+        config.validate()?;
+        if num_envs == 0 {
+            return Err(RlError::Config {
+                field: "num_envs",
+                problem: "must be at least 1".into(),
+            });
+        }
+        if scenarios.is_empty() {
+            return Err(RlError::Config {
+                field: "scenarios",
+                problem: "the scenario list is empty".into(),
+            });
+        }
+        let model = config.vehicle()?;
+        let obs_size = observation_size(&config.observation);
+        let slots = (0..num_envs)
+            .map(|_| Slot::new(&config))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Self {
+            scenarios,
+            model,
+            planner,
+            slots,
+            obs_size,
+            commands: vec![(Command::default(), [0.0; 2]); num_envs],
+            obs: vec![0.0; num_envs * obs_size],
+            final_obs: vec![0.0; num_envs * obs_size],
+            reward: vec![0.0; num_envs],
+            terminated: vec![false; num_envs],
+            truncated: vec![false; num_envs],
+            terms: vec![0.0; num_envs * REWARD_TERMS],
+            finished: Vec::with_capacity(num_envs),
+            config,
+            was_reset: false,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &EnvConfig {
+        &self.config
+    }
+
+    /// The exact observation layout (see [`observation_layout`]).
+    pub fn observation_layout(&self) -> String {
+        observation_layout(&self.config.observation)
+    }
+
+    /// The scenarios episodes are drawn from.
+    pub fn scenarios(&self) -> &[Scenario] {
+        &self.scenarios
+    }
+
+    /// The episode of env `env` (its ego, agents, current plan).
+    pub fn episode(&self, env: usize) -> &Episode {
+        &self.slots[env].episode
+    }
+
+    /// The index of the scenario env `env` is running.
+    pub fn scenario_index(&self, env: usize) -> usize {
+        self.slots[env].scenario
+    }
+
+    /// The weighted reward terms of the last step, `num_envs * REWARD_TERMS`, row-major in the
+    /// order of [`super::REWARD_TERM_NAMES`].
+    pub fn reward_terms(&self) -> &[f32] {
+        &self.terms
+    }
+
+    /// Resets the envs selected by `mask` (all when `None`). With a seed, env `i`'s generator
+    /// restarts from (`seed`, `i`); without one, it goes on (seed 0 before the first reset).
+    pub fn reset_envs(
+        &mut self,
+        seed: Option<u64>,
+        mask: Option<&[bool]>,
+    ) -> Result<StepView<'_>, RlError> {
+        let n = self.slots.len();
+        if let Some(m) = mask {
+            if m.len() != n {
+                return Err(RlError::Config {
+                    field: "reset_mask",
+                    problem: format!("expected {n} values, got {}", m.len()),
+                });
+            }
+        }
+        let seed = seed.or((!self.was_reset).then_some(0));
+        for (i, slot) in self.slots.iter_mut().enumerate() {
+            if mask.is_none_or(|m| m[i]) {
+                if let Some(seed) = seed {
+                    slot.reseed(seed, i);
+                }
+                slot.force_reset = true;
+            }
+        }
+        self.was_reset = true;
+        self.run_step(true)?;
+        Ok(self.view())
+    }
+
+    /// One step with physical commands (acceleration [m/s^2], steering rate [rad/s]), one per
+    /// env, applied unscaled and unclipped; the reward's action terms see them normalised by
+    /// the action scales. For driving the env with a classical tracker.
+    pub fn step_commands(&mut self, commands: &[Command]) -> Result<StepView<'_>, RlError> {
+        let n = self.slots.len();
+        if commands.len() != n {
+            return Err(RlError::ActionShape {
+                expected: n,
+                num_envs: n,
+                action_size: 1,
+                got: commands.len(),
+            });
+        }
+        let a = self.config.action;
+        for (env, (slot, c)) in self.commands.iter_mut().zip(commands).enumerate() {
+            for (component, v) in [c.accel, c.steering_rate].into_iter().enumerate() {
+                if !v.is_finite() {
+                    return Err(RlError::NonFiniteAction {
+                        env,
+                        component,
+                        name: ACTION_NAMES[component],
+                        value: v as f32,
+                    });
+                }
+            }
+            *slot = (
+                *c,
+                [
+                    c.accel / a.accel_scale,
+                    c.steering_rate / a.steering_rate_scale,
+                ],
+            );
+        }
+        self.checked_step()
+    }
+
+    fn checked_step(&mut self) -> Result<StepView<'_>, RlError> {
+        if !self.was_reset {
+            return Err(RlError::NotReset);
+        }
+        self.run_step(false)?;
+        Ok(self.view())
+    }
+
+    fn run_step(&mut self, resetting: bool) -> Result<(), RlError> {
+        let Self {
+            scenarios,
+            config,
+            model,
+            planner,
+            slots,
+            obs_size,
+            commands,
+            obs,
+            final_obs,
+            ..
+        } = self;
+        let (factory, batch) = match planner {
+            EnvPlanner::PerEpisode(f) => (Some(&*f), None),
+            EnvPlanner::Batched(b) => (None, Some(b)),
+        };
+        let sh = Shared {
+            scenarios,
+            config,
+            model,
+            factory,
+            num_envs: slots.len(),
+            vehicle: VehicleParameters::pacifica(),
+            resetting,
+        };
+        let d = *obs_size;
+        let work = |(i, (((slot, &c), o), f)): (
+            usize,
+            (((&mut Slot, &(Command, [f64; 2])), &mut [f32]), &mut [f32]),
+        )| { slot.step(i, &sh, c, o, f) };
+        if slots.len() < PARALLEL_MIN_ENVS {
+            slots
+                .iter_mut()
+                .zip(commands.iter())
+                .zip(obs.chunks_mut(d))
+                .zip(final_obs.chunks_mut(d))
+                .enumerate()
+                .for_each(work);
+        } else {
+            slots
+                .par_iter_mut()
+                .zip(commands.par_iter())
+                .zip(obs.par_chunks_mut(d))
+                .zip(final_obs.par_chunks_mut(d))
+                .enumerate()
+                .with_min_len(ENVS_PER_TASK)
+                .for_each(work);
+        }
+        if let Some(e) = slots.iter_mut().find_map(|s| s.error.take()) {
+            return Err(e);
+        }
+        if let Some(batch) = batch {
+            plan_batch(batch.as_mut(), slots, &sh, obs, d)?;
+        }
+        self.gather();
+        Ok(())
+    }
+
+    fn gather(&mut self) {
+        self.finished.clear();
+        for (i, slot) in self.slots.iter_mut().enumerate() {
+            self.reward[i] = slot.reward as f32;
+            self.terminated[i] = slot.terminated;
+            self.truncated[i] = slot.truncated;
+            for (t, v) in self.terms[i * REWARD_TERMS..(i + 1) * REWARD_TERMS]
+                .iter_mut()
+                .zip(slot.terms.0)
+            {
+                *t = v as f32;
+            }
+            if let Some(s) = slot.finished.take() {
+                self.finished.push(s);
+            }
+        }
+    }
+
+    fn view(&self) -> StepView<'_> {
+        StepView {
+            obs: &self.obs,
+            reward: &self.reward,
+            terminated: &self.terminated,
+            truncated: &self.truncated,
+            final_obs: &self.final_obs,
+            finished: &self.finished,
+        }
+    }
+}
+
+/// Names of the action components.
+const ACTION_NAMES: [&str; 2] = ["acceleration", "steering_rate"];
+
+/// Plans every env awaiting a plan with the batch planner, then writes their observations.
+fn plan_batch(
+    planner: &mut dyn BatchPlanner,
+    slots: &mut [Slot],
+    sh: &Shared,
+    obs: &mut [f32],
+    d: usize,
+) -> Result<(), RlError> {
+    let mut inputs: Vec<PlannerInput> = Vec::with_capacity(slots.len());
+    let mut outs: Vec<&mut Trajectory> = Vec::with_capacity(slots.len());
+    let mut waiting: Vec<usize> = Vec::with_capacity(slots.len());
+    for (i, slot) in slots.iter_mut().enumerate() {
+        if slot.awaiting_plan && !slot.needs_reset {
+            let scenario = &sh.scenarios[slot.scenario];
+            let (input, out) = slot.episode.planner_io(scenario);
+            inputs.push(input);
+            outs.push(out);
+            waiting.push(i);
+        }
+    }
+    if waiting.is_empty() {
+        return Ok(());
+    }
+    let result = planner.plan_batch(&inputs, &mut outs);
+    drop((inputs, outs));
+    result.map_err(|e| RlError::Planner {
+        reason: e.to_string(),
+    })?;
+    for &i in &waiting {
+        let slot = &mut slots[i];
+        let scenario = &sh.scenarios[slot.scenario];
+        slot.episode
+            .accept_plan(scenario)
+            .map_err(|e| RlError::Planner {
+                reason: format!("env {i}: {e}"),
+            })?;
+        slot.awaiting_plan = false;
+        slot.observe(sh, &mut obs[i * d..(i + 1) * d]);
+    }
+    Ok(())
+}
+
+impl VectorEnv for VecEnv {
+    fn num_envs(&self) -> usize {
+        self.slots.len()
+    }
+
+    fn observation_size(&self) -> usize {
+        self.obs_size
+    }
+
+    fn action_size(&self) -> usize {
+        2
+    }
+
+    fn autoreset_mode(&self) -> AutoresetMode {
+        self.config.autoreset
+    }
+
+    fn reset(&mut self, seed: u64) -> Result<StepView<'_>, RlError> {
+        self.reset_envs(Some(seed), None)
+    }
+
+    fn step(&mut self, actions: &[f32]) -> Result<StepView<'_>, RlError> {
+        let n = self.slots.len();
+        if actions.len() != 2 * n {
+            return Err(RlError::ActionShape {
+                expected: 2 * n,
+                num_envs: n,
+                action_size: 2,
+                got: actions.len(),
+            });
+        }
+        let a = self.config.action;
+        for (env, (slot, row)) in self
+            .commands
+            .iter_mut()
+            .zip(actions.chunks_exact(2))
+            .enumerate()
+        {
+            for (component, &v) in row.iter().enumerate() {
+                if !v.is_finite() {
+                    return Err(RlError::NonFiniteAction {
+                        env,
+                        component,
+                        name: ACTION_NAMES[component],
+                        value: v,
+                    });
+                }
+            }
+            let u = [
+                f64::from(row[0]).clamp(-1.0, 1.0),
+                f64::from(row[1]).clamp(-1.0, 1.0),
+            ];
+            *slot = (
+                Command::new(u[0] * a.accel_scale, u[1] * a.steering_rate_scale),
+                u,
+            );
+        }
+        self.checked_step()
+    }
+}

@@ -1,0 +1,419 @@
+//! The vectorized tracking environment: it is the simulator (LQR commands through it
+//! reproduce `simulate` exactly), it is deterministic whatever the thread count, and its
+//! autoreset, errors and observations behave as documented in docs/rl-env.md.
+
+use gapsim::env::dynamics::{ActuatorConfig, Command, VehicleModel};
+use gapsim::env::metrics::closed_loop_score;
+use gapsim::env::planner::{BatchPlanner, LogReplay, PlanError, Planner, PlannerInput};
+use gapsim::env::rl::{
+    observation_size, AutoresetMode, DoneReason, EnvConfig, EnvPlanner, EpisodeOrder,
+    ObservationConfig, Perturbation, RlError, TerminationConfig, VecEnv, VectorEnv, REWARD_TERMS,
+};
+use gapsim::env::scenario::generate::generate;
+use gapsim::env::scenario::{Scenario, ScenarioType};
+use gapsim::env::sim::{simulate, SimMode};
+use gapsim::env::state::EgoState;
+use gapsim::env::tracker::{ControllerKind, LqrTracker, Tracker};
+use gapsim::env::trajectory::Trajectory;
+use std::sync::Arc;
+
+fn scenarios(types: &[(ScenarioType, u64)]) -> Arc<[Scenario]> {
+    types
+        .iter()
+        .map(|&(t, seed)| generate(t, seed).unwrap())
+        .collect::<Vec<_>>()
+        .into()
+}
+
+fn small_suite() -> Arc<[Scenario]> {
+    scenarios(&[
+        (ScenarioType::StartingLeftTurn, 5),
+        (ScenarioType::FollowingLaneWithLead, 5),
+        (ScenarioType::StoppingWithLead, 3),
+        (ScenarioType::HighMagnitudeSpeed, 2),
+    ])
+}
+
+/// No early termination: episodes run to the end of their scenario.
+fn no_early_termination() -> TerminationConfig {
+    TerminationConfig {
+        max_deviation_m: None,
+        collision: false,
+        ..TerminationConfig::default()
+    }
+}
+
+/// Drives env 0 with nuPlan's LQR (fresh, default parameters) until its first episode
+/// ends; returns the ego states (iteration 0..=N) and the episode's CLS.
+fn drive_with_lqr(env: &mut VecEnv) -> (Vec<EgoState>, Option<f64>) {
+    let mut lqr = LqrTracker::default();
+    env.reset(0).unwrap();
+    let mut egos = vec![*env.episode(0).ego()];
+    loop {
+        let scenario = &env.scenarios()[env.scenario_index(0)];
+        let ep = env.episode(0);
+        let (now, next) = ep.step_times(scenario);
+        let command = lqr.track(now, next, ep.ego(), ep.trajectory()).unwrap();
+        let view = env.step_commands(&[command]).unwrap();
+        let done = view.terminated[0] || view.truncated[0];
+        let cls = view.finished.first().and_then(|s| s.cls);
+        egos.push(*env.episode(0).ego());
+        if done {
+            return (egos, cls);
+        }
+    }
+}
+
+#[test]
+fn lqr_commands_through_the_env_reproduce_simulate_exactly() {
+    for (t, reactive) in [
+        (ScenarioType::StartingLeftTurn, false),
+        (ScenarioType::FollowingLaneWithLead, true),
+    ] {
+        let suite = scenarios(&[(t, 5)]);
+        let config = EnvConfig {
+            order: EpisodeOrder::Sequential,
+            termination: no_early_termination(),
+            reactive_agents: reactive,
+            episode_metrics: true,
+            ..EnvConfig::default()
+        };
+        let mut env = VecEnv::new(suite.clone(), EnvPlanner::log_replay(), 1, config).unwrap();
+        let (egos, cls) = drive_with_lqr(&mut env);
+
+        let mode = if reactive {
+            SimMode::ClosedLoopReactive
+        } else {
+            SimMode::ClosedLoopNonReactive
+        };
+        let mut controller = ControllerKind::Lqr
+            .build(VehicleModel::default(), ActuatorConfig::default())
+            .unwrap();
+        let h = simulate(&suite[0], &mut LogReplay, controller.as_mut(), mode).unwrap();
+        assert_eq!(egos.len(), h.ego.len(), "{t:?}");
+        for (k, (a, b)) in egos.iter().zip(&h.ego).enumerate() {
+            assert_eq!(a, b, "{t:?} iteration {k}");
+        }
+        let score = closed_loop_score(&suite[0], &h).score;
+        assert_eq!(cls, Some(score), "{t:?}");
+    }
+}
+
+/// Runs `steps` steps of pseudo-random actions and returns everything the env returned.
+fn rollout(env: &mut VecEnv, seed: u64, steps: usize) -> Vec<u64> {
+    let n = env.num_envs();
+    let mut out = Vec::new();
+    let record = |out: &mut Vec<u64>, obs: &[f32], rew: &[f32], term: &[bool], trunc: &[bool]| {
+        out.extend(obs.iter().map(|v| u64::from(v.to_bits())));
+        out.extend(rew.iter().map(|v| u64::from(v.to_bits())));
+        out.extend(
+            term.iter()
+                .zip(trunc)
+                .map(|(&a, &b)| u64::from(a) * 2 + u64::from(b)),
+        );
+    };
+    let v = env.reset(seed).unwrap();
+    record(&mut out, v.obs, v.reward, v.terminated, v.truncated);
+    let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
+    let mut actions = vec![0.0f32; 2 * n];
+    for _ in 0..steps {
+        for a in actions.iter_mut() {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            *a = (x % 2001) as f32 / 1000.0 - 1.0;
+        }
+        let v = env.step(&actions).unwrap();
+        record(&mut out, v.obs, v.reward, v.terminated, v.truncated);
+        out.extend(v.finished.iter().map(|s| s.scenario as u64));
+    }
+    out
+}
+
+fn busy_config(autoreset: AutoresetMode) -> EnvConfig {
+    EnvConfig {
+        autoreset,
+        random_start: true,
+        perturbation: Some(Perturbation::default()),
+        termination: TerminationConfig {
+            max_deviation_m: Some(1.5),
+            ..TerminationConfig::default()
+        },
+        observation: ObservationConfig {
+            agents: 4,
+            lane_points: 3,
+            ..ObservationConfig::default()
+        },
+        ..EnvConfig::default()
+    }
+}
+
+#[test]
+fn same_seed_same_episodes_on_one_and_two_threads() {
+    let suite = small_suite();
+    let run = |threads: usize, seed: u64| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let config = busy_config(AutoresetMode::SameStep);
+            let mut env = VecEnv::new(suite.clone(), EnvPlanner::log_replay(), 48, config).unwrap();
+            rollout(&mut env, seed, 120)
+        })
+    };
+    let one = run(1, 7);
+    assert_eq!(one, run(2, 7));
+    assert_ne!(one, run(2, 8), "another seed draws other episodes");
+}
+
+#[test]
+fn next_step_autoreset_returns_the_final_then_the_reset_observation() {
+    let suite = scenarios(&[(ScenarioType::FollowingLaneWithLead, 5)]);
+    let config = EnvConfig {
+        order: EpisodeOrder::Sequential,
+        termination: no_early_termination(),
+        ..EnvConfig::default()
+    };
+    let mut env = VecEnv::new(suite.clone(), EnvPlanner::log_replay(), 1, config).unwrap();
+    let first = env.reset(3).unwrap().obs.to_vec();
+    let steps = suite[0].iterations;
+    for k in 1..=steps {
+        let v = env.step(&[0.1, 0.0]).unwrap();
+        let done = v.terminated[0] || v.truncated[0];
+        assert_eq!(done, k == steps, "step {k}");
+        if done {
+            assert!(v.truncated[0] && !v.terminated[0]);
+            assert_eq!(
+                v.obs, v.final_obs,
+                "the done step returns the final observation"
+            );
+            assert_eq!(v.finished.len(), 1);
+            let s = &v.finished[0];
+            assert_eq!((s.length, s.reason), (steps, DoneReason::EndOfScenario));
+            let sum: f64 = s.terms.iter().sum();
+            assert!((sum - s.episode_return).abs() < 1e-9);
+        }
+    }
+    // the next step ignores the action and returns the new episode's first observation
+    let v = env.step(&[-1.0, 1.0]).unwrap();
+    assert_eq!(
+        (v.reward[0], v.terminated[0], v.truncated[0]),
+        (0.0, false, false)
+    );
+    assert!(v.finished.is_empty());
+    assert_eq!(v.obs, first.as_slice());
+}
+
+#[test]
+fn same_step_autoreset_returns_the_reset_observation_at_once() {
+    let suite = scenarios(&[(ScenarioType::StoppingWithLead, 3)]);
+    let make = |autoreset| {
+        let config = EnvConfig {
+            autoreset,
+            order: EpisodeOrder::Sequential,
+            termination: no_early_termination(),
+            ..EnvConfig::default()
+        };
+        VecEnv::new(suite.clone(), EnvPlanner::log_replay(), 1, config).unwrap()
+    };
+    let (mut next, mut same) = (make(AutoresetMode::NextStep), make(AutoresetMode::SameStep));
+    let first = same.reset(1).unwrap().obs.to_vec();
+    next.reset(1).unwrap();
+    for k in 1..=suite[0].iterations {
+        let a = next.step(&[0.2, -0.05]).unwrap();
+        let (a_obs, a_final, a_trunc) = (a.obs.to_vec(), a.final_obs.to_vec(), a.truncated[0]);
+        let b = same.step(&[0.2, -0.05]).unwrap();
+        assert_eq!(a_trunc, b.truncated[0], "step {k}");
+        if a_trunc {
+            assert_eq!(b.final_obs, a_final.as_slice());
+            assert_eq!(b.obs, first.as_slice());
+        } else {
+            assert_eq!(b.obs, a_obs.as_slice(), "step {k}");
+        }
+    }
+}
+
+#[test]
+fn bad_actions_are_rejected_naming_the_env() {
+    let mut env = VecEnv::new(
+        small_suite(),
+        EnvPlanner::log_replay(),
+        3,
+        EnvConfig::default(),
+    )
+    .unwrap();
+    assert_eq!(env.step(&[0.0; 6]).unwrap_err(), RlError::NotReset);
+    env.reset(0).unwrap();
+    let e = env.step(&[0.0, 0.0, 0.5, 0.5, 0.0, f32::NAN]).unwrap_err();
+    assert!(matches!(
+        e,
+        RlError::NonFiniteAction {
+            env: 2,
+            component: 1,
+            ..
+        }
+    ));
+    assert!(e.to_string().contains("env 2"), "{e}");
+    let e = env.step(&[0.0; 5]).unwrap_err();
+    assert!(e.to_string().contains("expected 6 values"), "{e}");
+    let e = env
+        .step_commands(&[Command::new(f64::INFINITY, 0.0); 3])
+        .unwrap_err();
+    assert!(
+        e.to_string().contains("env 0, component 0 (acceleration)"),
+        "{e}"
+    );
+    // out-of-range actions are clipped: 7 acts like 1
+    let clipped = |a: f32| {
+        let mut env = VecEnv::new(
+            small_suite(),
+            EnvPlanner::log_replay(),
+            1,
+            EnvConfig::default(),
+        )
+        .unwrap();
+        env.reset(0).unwrap();
+        env.step(&[a, -a]).unwrap().obs.to_vec()
+    };
+    assert_eq!(clipped(7.0), clipped(1.0));
+    // a bad config names its field
+    let config = EnvConfig {
+        vehicle_model: "hovercraft".into(),
+        ..EnvConfig::default()
+    };
+    let e = VecEnv::new(small_suite(), EnvPlanner::log_replay(), 1, config)
+        .err()
+        .unwrap();
+    assert!(e.to_string().contains("`vehicle_model`") && e.to_string().contains("hovercraft"));
+}
+
+#[test]
+fn observation_layout_and_first_row() {
+    let suite = scenarios(&[(ScenarioType::HighMagnitudeSpeed, 2)]);
+    let config = EnvConfig {
+        observation: ObservationConfig {
+            agents: 4,
+            lane_points: 5,
+            ..ObservationConfig::default()
+        },
+        ..EnvConfig::default()
+    };
+    let size = observation_size(&config.observation);
+    assert_eq!(size, 14 * 5 + 4 + 2 + 4 * 9 + 5 * 3);
+    let mut env = VecEnv::new(suite.clone(), EnvPlanner::log_replay(), 1, config).unwrap();
+    assert_eq!(env.observation_size(), size);
+    let obs = env.reset(0).unwrap().obs.to_vec();
+    let s = &suite[0];
+    let (e0, e1) = (s.ego[s.history_frames], s.ego[s.history_frames + 1]);
+    // plan point 0 is the logged pose 0.1 s ahead, in the ego frame
+    let (x, y) = e0.rear_axle().to_local(e1.x, e1.y);
+    assert!((f64::from(obs[0]) - x).abs() < 1e-4 && (f64::from(obs[1]) - y).abs() < 1e-4);
+    assert!(x > 0.9 * e0.vx * 0.1, "ahead of the ego: {x}");
+    assert!((f64::from(obs[4]) - e1.vx).abs() < 1e-4);
+    // the ego block and the zero previous action
+    let ego = &obs[70..76];
+    assert!((f64::from(ego[0]) - e0.vx).abs() < 1e-4);
+    assert_eq!(&ego[4..], &[0.0, 0.0]);
+    // lane points lie ahead, every 2 m along the lane
+    let lane = &obs[76 + 36..];
+    for (i, p) in lane.chunks(3).enumerate() {
+        assert_eq!(p[2], 1.0, "lane point {i} present");
+        let expected = 2.0 * (i + 1) as f32;
+        assert!(
+            (p[0].hypot(p[1]) - expected).abs() < 0.5,
+            "lane point {i}: {p:?}"
+        );
+    }
+}
+
+/// Log replay behind the batch interface, to check the batched path.
+struct BatchedLogReplay;
+
+impl BatchPlanner for BatchedLogReplay {
+    fn name(&self) -> &str {
+        "batched-log-replay"
+    }
+
+    fn plan_batch(
+        &mut self,
+        inputs: &[PlannerInput<'_>],
+        outs: &mut [&mut Trajectory],
+    ) -> Result<(), PlanError> {
+        for (input, out) in inputs.iter().zip(outs.iter_mut()) {
+            LogReplay.plan(input, out)?;
+        }
+        Ok(())
+    }
+}
+
+#[test]
+fn a_batched_planner_gives_the_same_episodes() {
+    let suite = small_suite();
+    for autoreset in [AutoresetMode::NextStep, AutoresetMode::SameStep] {
+        let config = busy_config(autoreset);
+        let mut per =
+            VecEnv::new(suite.clone(), EnvPlanner::log_replay(), 20, config.clone()).unwrap();
+        let mut batched = VecEnv::new(
+            suite.clone(),
+            EnvPlanner::Batched(Box::new(BatchedLogReplay)),
+            20,
+            config,
+        )
+        .unwrap();
+        assert_eq!(rollout(&mut per, 3, 150), rollout(&mut batched, 3, 150));
+    }
+}
+
+#[test]
+fn reward_terms_are_reported_per_step_and_sum_to_the_reward() {
+    let mut env = VecEnv::new(
+        small_suite(),
+        EnvPlanner::log_replay(),
+        4,
+        busy_config(AutoresetMode::SameStep),
+    )
+    .unwrap();
+    env.reset(0).unwrap();
+    let mut ended = 0;
+    for _ in 0..200 {
+        let v = env
+            .step(&[0.3, 0.1, -0.2, 0.0, 0.0, 0.0, 1.0, -1.0])
+            .unwrap();
+        let rewards = v.reward.to_vec();
+        ended += v.finished.len();
+        for (i, r) in rewards.iter().enumerate() {
+            let terms = &env.reward_terms()[i * REWARD_TERMS..(i + 1) * REWARD_TERMS];
+            let sum: f32 = terms.iter().sum();
+            assert!((sum - r).abs() < 1e-5, "env {i}: {terms:?} vs {r}");
+            assert!(
+                terms[0] >= 0.0 && terms[0] <= 1.0,
+                "tracking term in [0, 1]"
+            );
+        }
+    }
+    assert!(ended > 0, "the full-throttle env must leave its plan");
+}
+
+#[test]
+fn masked_reset_restarts_only_the_masked_envs() {
+    let mut env = VecEnv::new(
+        small_suite(),
+        EnvPlanner::log_replay(),
+        3,
+        EnvConfig::default(),
+    )
+    .unwrap();
+    env.reset(0).unwrap();
+    for _ in 0..5 {
+        env.step(&[0.1; 6]).unwrap();
+    }
+    let before: Vec<usize> = (0..3).map(|i| env.episode(i).iteration()).collect();
+    assert_eq!(before, [5, 5, 5]);
+    env.reset_envs(Some(1), Some(&[false, true, false]))
+        .unwrap();
+    let after: Vec<usize> = (0..3).map(|i| env.episode(i).iteration()).collect();
+    assert_eq!(after, [5, 0, 5]);
+    let e = env.reset_envs(None, Some(&[true])).err().unwrap();
+    assert!(e.to_string().contains("reset_mask"), "{e}");
+}
