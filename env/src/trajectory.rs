@@ -53,8 +53,26 @@ pub struct Trajectory {
     revision: u64,
 }
 
-/// Source of trajectory revisions: every (re)built trajectory gets a new one.
-static REVISIONS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
+/// Source of thread ids for revisions (a thread takes one the first time it builds a
+/// trajectory).
+static REVISION_THREADS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
+
+thread_local! {
+    /// This thread's next revision: its id in the high 24 bits, a counter below, so that
+    /// revisions are unique across threads without a shared counter on the hot path.
+    static NEXT_REVISION: std::cell::Cell<u64> = std::cell::Cell::new(
+        REVISION_THREADS.fetch_add(1, std::sync::atomic::Ordering::Relaxed) << 40,
+    );
+}
+
+/// A revision never handed out before.
+fn next_revision() -> u64 {
+    NEXT_REVISION.with(|r| {
+        let v = r.get() + 1;
+        r.set(v);
+        v
+    })
+}
 
 impl Trajectory {
     /// Builds a trajectory, validating it (>= 2 states, increasing times, finite values).
@@ -76,18 +94,26 @@ impl Trajectory {
     }
 
     fn rebuild(&mut self) -> Result<(), TrajectoryError> {
-        self.revision = REVISIONS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        self.revision = next_revision();
         self.times.clear();
         self.unwrapped_heading.clear();
-        let result = self.validate();
-        if result.is_err() {
+        // one pass: validate while filling the caches (the error path re-validates for the
+        // message of the first bad state)
+        let mut ok = self.states.len() >= 2;
+        let mut prev = i64::MIN;
+        for s in &self.states {
+            ok &= s.is_finite() && s.time_us > prev;
+            prev = s.time_us;
+            self.times.push(s.time_us as f64);
+            self.unwrapped_heading.push(s.heading);
+        }
+        if !ok {
+            let result = self.validate();
             self.states.clear();
+            self.times.clear();
+            self.unwrapped_heading.clear();
             return result;
         }
-        self.times
-            .extend(self.states.iter().map(|s| s.time_us as f64));
-        self.unwrapped_heading
-            .extend(self.states.iter().map(|s| s.heading));
         unwrap_angles(&mut self.unwrapped_heading);
         Ok(())
     }
@@ -109,6 +135,13 @@ impl Trajectory {
             }
         }
         Ok(())
+    }
+
+    /// Reserves room for `states` states, so that assigning that many allocates nothing.
+    pub fn reserve(&mut self, states: usize) {
+        self.states.reserve(states);
+        self.times.reserve(states);
+        self.unwrapped_heading.reserve(states);
     }
 
     /// An identifier of this trajectory's content: changes whenever the states are
@@ -173,8 +206,14 @@ impl Trajectory {
     pub fn pose_at(&self, time_us: i64) -> Result<Pose, TrajectoryError> {
         self.check_covers(time_us)?;
         let (lo, hi, x) = self.bracket(time_us);
+        Ok(self.pose_in(lo, hi, x))
+    }
+
+    /// The pose interpolated in the bracket `(lo, hi)` at `x` (us as f64).
+    #[inline]
+    fn pose_in(&self, lo: usize, hi: usize, x: f64) -> Pose {
         let (a, b) = (&self.states[lo], &self.states[hi]);
-        Ok(Pose::new(
+        Pose::new(
             self.lerp(lo, hi, x, a.x, b.x),
             self.lerp(lo, hi, x, a.y, b.y),
             wrap_angle(self.lerp(
@@ -184,13 +223,24 @@ impl Trajectory {
                 self.unwrapped_heading[lo],
                 self.unwrapped_heading[hi],
             )),
-        ))
+        )
+    }
+
+    /// Samples the pose and longitudinal speed at increasing times: call
+    /// [`Sampler::pose_and_speed`] with non-decreasing times (each bracket search starts
+    /// where the last one ended; the results equal [`Trajectory::state_at`]'s).
+    pub fn sampler(&self) -> Sampler<'_> {
+        Sampler {
+            trajectory: self,
+            cursor: 1,
+        }
     }
 
     /// The interpolated state at `time_us` (yaw rate, yaw acceleration and steering rate 0).
     pub fn state_at(&self, time_us: i64) -> Result<EgoState, TrajectoryError> {
-        let pose = self.pose_at(time_us)?;
+        self.check_covers(time_us)?;
         let (lo, hi, x) = self.bracket(time_us);
+        let pose = self.pose_in(lo, hi, x);
         let (a, b) = (&self.states[lo], &self.states[hi]);
         let time = self.lerp(lo, hi, x, a.time_us as f64, b.time_us as f64);
         Ok(EgoState {
@@ -207,6 +257,34 @@ impl Trajectory {
             yaw_rate: 0.0,
             yaw_accel: 0.0,
         })
+    }
+}
+
+/// A cursor over a trajectory for queries at non-decreasing times (see
+/// [`Trajectory::sampler`]).
+#[derive(Debug, Clone)]
+pub struct Sampler<'a> {
+    trajectory: &'a Trajectory,
+    cursor: usize,
+}
+
+impl Sampler<'_> {
+    /// The pose and longitudinal speed at `time_us`, which must not precede the previous
+    /// query's time (checked in debug builds).
+    pub fn pose_and_speed(&mut self, time_us: i64) -> Result<(Pose, f64), TrajectoryError> {
+        let t = self.trajectory;
+        t.check_covers(time_us)?;
+        let x = time_us as f64;
+        let n = t.times.len();
+        debug_assert!(self.cursor <= 1 || t.times[self.cursor - 1] < x || self.cursor == n - 1);
+        // the first index with times[i] >= x, clamped to [1, n - 1] (as `bracket`)
+        while self.cursor < n - 1 && t.times[self.cursor] < x {
+            self.cursor += 1;
+        }
+        let (lo, hi) = (self.cursor - 1, self.cursor);
+        let pose = t.pose_in(lo, hi, x);
+        let (a, b) = (&t.states[lo], &t.states[hi]);
+        Ok((pose, t.lerp(lo, hi, x, a.vx, b.vx)))
     }
 }
 
@@ -286,5 +364,33 @@ mod tests {
             let (lo, hi) = (xs[i].min(xs[i + 1]), xs[i].max(xs[i + 1]));
             prop_assert!(x >= lo - 1e-9 && x <= hi + 1e-9);
         }
+    }
+
+    #[test]
+    fn sampler_equals_state_at() {
+        let states: Vec<EgoState> = (0..30)
+            .map(|k| {
+                let mut s = st(
+                    k * 100_000 + (k % 3) * 7,
+                    0.3 * (k * k) as f64,
+                    3.0 - 0.25 * k as f64,
+                    1.0 + 0.1 * k as f64,
+                );
+                s.y = (k as f64 * 0.4).sin();
+                s
+            })
+            .collect();
+        let t = Trajectory::new(states).unwrap();
+        let mut sampler = t.sampler();
+        for q in (0..=2_900_000).step_by(33_333).chain([2_900_007]) {
+            let (pose, v) = sampler.pose_and_speed(q).unwrap();
+            let s = t.state_at(q).unwrap();
+            assert_eq!(
+                (pose.x, pose.y, pose.heading, v),
+                (s.x, s.y, s.heading, s.vx),
+                "t = {q}"
+            );
+        }
+        assert!(sampler.pose_and_speed(3_000_000).is_err());
     }
 }

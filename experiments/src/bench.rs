@@ -5,8 +5,9 @@ use clap::Subcommand;
 use gapsim_env::dynamics::{ActuatorConfig, VehicleModel};
 use gapsim_env::metrics::closed_loop_score;
 use gapsim_env::planner::{LogReplay, Planner};
+use gapsim_env::rl::{EnvConfig, EnvPlanner, VecEnv, VectorEnv};
 use gapsim_env::scenario::generate::{generate_suite, suite_size};
-use gapsim_env::scenario::{load_suite, save_suite};
+use gapsim_env::scenario::{load_suite, save_suite, Scenario};
 use gapsim_env::sim::{run_batch, SimMode};
 use gapsim_env::tracker::{Controller, ControllerKind};
 use std::process::ExitCode;
@@ -21,6 +22,26 @@ pub enum BenchCommand {
         /// Suite file (default: data/suites/synth-test14-random-seed0-n20.bin, generated if missing).
         #[arg(long)]
         suite: Option<std::path::PathBuf>,
+        /// Repetitions (the figures are the best of them).
+        #[arg(long, default_value_t = 3)]
+        repeat: usize,
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+    /// The vectorized tracking environment: env-steps per second at N = 1, 64, 1024 episodes
+    /// (log replay planner, kinematic bicycle, observation and reward, autoreset included)
+    /// and allocations per step after warm-up.
+    Env {
+        /// Suite file (default: data/suites/synth-test14-random-seed0-n20.bin, generated if missing).
+        #[arg(long)]
+        suite: Option<std::path::PathBuf>,
+        /// Numbers of envs.
+        #[arg(long, value_delimiter = ',', default_value = "1,64,1024")]
+        num_envs: Vec<usize>,
+        /// Env-steps timed per N (at least one batch step).
+        #[arg(long, default_value_t = 2_000_000)]
+        steps: usize,
         /// Repetitions (the figures are the best of them).
         #[arg(long, default_value_t = 3)]
         repeat: usize,
@@ -46,6 +67,13 @@ pub enum BenchCommand {
 pub fn bench(cmd: BenchCommand) -> Result<ExitCode> {
     match cmd {
         BenchCommand::Generate { seed, repeat, json } => bench_generate(seed, repeat, json),
+        BenchCommand::Env {
+            suite,
+            num_envs,
+            steps,
+            repeat,
+            json,
+        } => bench_env(suite, &num_envs, steps, repeat, json),
         BenchCommand::Simulate {
             suite,
             repeat,
@@ -54,11 +82,8 @@ pub fn bench(cmd: BenchCommand) -> Result<ExitCode> {
     }
 }
 
-fn bench_simulate(
-    suite: Option<std::path::PathBuf>,
-    repeat: usize,
-    json: bool,
-) -> Result<ExitCode> {
+/// The benchmark suite: `suite`, or synth-test14-random (seed 0) from its cache.
+fn bench_suite(suite: Option<std::path::PathBuf>) -> Result<Vec<Scenario>> {
     let path = suite.unwrap_or_else(|| {
         crate::generate::suite_path(
             std::path::Path::new("data/suites"),
@@ -74,6 +99,15 @@ fn bench_simulate(
         save_suite(&path, &s)?;
         s.scenarios
     };
+    Ok(scenarios)
+}
+
+fn bench_simulate(
+    suite: Option<std::path::PathBuf>,
+    repeat: usize,
+    json: bool,
+) -> Result<ExitCode> {
+    let scenarios = bench_suite(suite)?;
     let steps: usize = scenarios.iter().map(|s| s.iterations).sum();
     let time = |kind: ControllerKind, mode: SimMode, metrics: bool| -> f64 {
         let mut best = f64::INFINITY;
@@ -177,6 +211,118 @@ fn bench_generate(seed: u64, repeat: usize, json: bool) -> Result<ExitCode> {
             "  load      {load_best:.3} s from a {:.1} MB cache file",
             bytes as f64 / 1e6
         );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// One measured configuration of `bench env`.
+struct EnvFigure {
+    num_envs: usize,
+    steps: usize,
+    seconds: f64,
+    allocations_per_step: f64,
+    episodes: usize,
+}
+
+fn bench_env(
+    suite: Option<std::path::PathBuf>,
+    num_envs: &[usize],
+    steps: usize,
+    repeat: usize,
+    json: bool,
+) -> Result<ExitCode> {
+    let scenarios: std::sync::Arc<[Scenario]> = bench_suite(suite)?.into();
+    let threads = rayon::current_num_threads();
+    let mut figures = Vec::new();
+    for &n in num_envs {
+        let mut env = VecEnv::new(
+            scenarios.clone(),
+            EnvPlanner::log_replay(),
+            n,
+            EnvConfig::default(),
+        )?;
+        // a fixed pseudo-random policy near zero: episodes end by deviation or at the end
+        // of their scenario, so resets are part of the measurement
+        let mut actions = vec![0.0f32; 2 * n];
+        let mut x: u64 = 0x2545_F491_4F6C_DD1D;
+        let mut refill = |a: &mut [f32]| {
+            for v in a.iter_mut() {
+                x ^= x << 13;
+                x ^= x >> 7;
+                x ^= x << 17;
+                *v = ((x % 2001) as f32 / 1000.0 - 1.0) * 0.2;
+            }
+        };
+        refill(&mut actions);
+        env.reset(0)?;
+        let batches = steps.div_ceil(n).max(1);
+        // warm-up: every buffer reaches its working size
+        for _ in 0..batches.min(400) {
+            env.step(&actions)?;
+        }
+        let mut best = f64::INFINITY;
+        let (mut allocs, mut episodes) = (0u64, 0usize);
+        for _ in 0..repeat.max(1) {
+            let (a0, t) = (crate::alloc_count::allocations(), Instant::now());
+            let mut ended = 0;
+            for _ in 0..batches {
+                ended += env.step(&actions)?.finished.len();
+            }
+            let s = t.elapsed().as_secs_f64();
+            if s < best {
+                best = s;
+                allocs = crate::alloc_count::allocations() - a0;
+                episodes = ended;
+            }
+            refill(&mut actions);
+        }
+        figures.push(EnvFigure {
+            num_envs: n,
+            steps: batches * n,
+            seconds: best,
+            allocations_per_step: allocs as f64 / batches as f64,
+            episodes,
+        });
+    }
+    if json {
+        let rows: Vec<String> = figures
+            .iter()
+            .map(|f| {
+                format!(
+                    "{{\"num_envs\": {}, \"env_steps\": {}, \"seconds\": {:.4}, \"steps_per_second\": {:.0}, \"allocations_per_step\": {}, \"episodes_ended\": {}}}",
+                    f.num_envs,
+                    f.steps,
+                    f.seconds,
+                    f.steps as f64 / f.seconds,
+                    f.allocations_per_step,
+                    f.episodes
+                )
+            })
+            .collect();
+        println!(
+            "{{\"bench\": \"env\", \"planner\": \"log-replay\", \"vehicle_model\": \"kinematic\", \"threads\": {threads}, \"scenarios\": {}, \"results\": [{}]}}",
+            scenarios.len(),
+            rows.join(", ")
+        );
+    } else {
+        println!(
+            "VecEnv over {} scenarios: log replay, kinematic bicycle, observation + reward, autoreset; {threads} threads (best of {repeat})",
+            scenarios.len()
+        );
+        println!(
+            "  {:>6} {:>12} {:>14} {:>18} {:>9}",
+            "N", "env-steps", "env-steps/s", "allocations/step", "episodes"
+        );
+        for f in &figures {
+            println!(
+                "  {:>6} {:>12} {:>14.0} {:>18} {:>9}",
+                f.num_envs,
+                f.steps,
+                f.steps as f64 / f.seconds,
+                f.allocations_per_step,
+                f.episodes
+            );
+        }
     }
     Ok(ExitCode::SUCCESS)
 }

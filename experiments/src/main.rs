@@ -1,5 +1,6 @@
 //! `gapsim`: the command line of the gapsim workspace.
 
+mod alloc_count;
 mod bench;
 mod generate;
 mod scenarios;
@@ -8,6 +9,9 @@ mod track;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
+
+#[global_allocator]
+static ALLOCATOR: alloc_count::Counting = alloc_count::Counting;
 
 /// gapsim: nuPlan-style closed-loop driving simulation for the imitation-gap study.
 #[derive(Parser)]
@@ -23,7 +27,7 @@ enum Command {
     Track(track::TrackArgs),
     /// Run every conformance case of a folder against its expected files.
     Conformance(track::ConformanceArgs),
-    /// Time whole jobs (suite generation and loading).
+    /// Time whole jobs (suite generation and loading, simulation, the RL environment).
     #[command(subcommand)]
     Bench(bench::BenchCommand),
     /// Generate a scenario suite (cached; deterministic from the seed).

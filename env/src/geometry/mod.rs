@@ -19,7 +19,13 @@ pub const TAU: f64 = 2.0 * PI;
 /// modulo, whose result takes the sign of the divisor).
 #[inline]
 pub fn wrap_angle(angle: f64) -> f64 {
-    py_mod(angle + PI, TAU) - PI
+    let r = angle + PI;
+    // `r % TAU` is `r` itself on [0, TAU): skip the (slow) float remainder there
+    if (0.0..TAU).contains(&r) {
+        r - PI
+    } else {
+        py_mod(r, TAU) - PI
+    }
 }
 
 /// Python's `a % b` for floats: the result has the sign of `b` (numpy's `np.mod` agrees).
@@ -44,11 +50,11 @@ pub fn unwrap_angles(angles: &mut [f64]) {
     for a in angles.iter_mut().skip(1) {
         let raw = *a;
         let d = raw - prev_raw;
-        let mut dd = py_mod(d + PI, TAU) - PI;
-        if dd == -PI && d > 0.0 {
-            dd = PI;
-        }
         if d.abs() >= PI {
+            let mut dd = py_mod(d + PI, TAU) - PI;
+            if dd == -PI && d > 0.0 {
+                dd = PI;
+            }
             correction += dd - d;
         }
         prev_raw = raw;

@@ -96,8 +96,17 @@ impl Planner for LogReplay {
     fn plan(&mut self, input: &PlannerInput, out: &mut Trajectory) -> Result<(), PlanError> {
         let log = &input.scenario.ego;
         let now = input.time_us;
-        let lo = log.partition_point(|s| s.time_us < now);
-        let hi = log.partition_point(|s| s.time_us <= now + LOG_REPLAY_HORIZON_US);
+        let end = now + LOG_REPLAY_HORIZON_US;
+        // the current frame's state is at `now`; search from there (same result as a
+        // search of the whole log, without touching it)
+        let lo = if log.get(input.frame).is_some_and(|s| s.time_us == now)
+            && (input.frame == 0 || log[input.frame - 1].time_us < now)
+        {
+            input.frame
+        } else {
+            log.partition_point(|s| s.time_us < now)
+        };
+        let hi = lo + log[lo..].partition_point(|s| s.time_us <= end);
         out.assign(&log[lo..hi])
             .map_err(|source| PlanError::Trajectory {
                 planner: self.name().to_owned(),

@@ -70,13 +70,27 @@ pub(crate) fn write_observation(
     let frame = ego.rear_axle();
     let mut w = Writer { out, at: 0 };
     let (start, end) = (input.plan.start_us(), input.plan.end_us());
+    let (sin, cos) = ego.heading.sin_cos();
+    let mut sampler = input.plan.sampler();
+    let mut last = i64::MIN;
     for &t in &config.plan_times_s {
         let time = (input.now_us + (t * 1e6).round() as i64).clamp(start, end);
-        match input.plan.state_at(time) {
-            Ok(p) => {
-                let (x, y) = frame.to_local(p.x, p.y);
-                let dh = wrap_angle(p.heading - ego.heading);
-                w.push(&[x, y, dh.cos(), dh.sin(), p.vx]);
+        if time < last {
+            sampler = input.plan.sampler();
+        }
+        last = time;
+        match sampler.pose_and_speed(time) {
+            Ok((p, v)) => {
+                let (dx, dy) = (p.x - ego.x, p.y - ego.y);
+                // the relative heading's cos/sin by the angle-difference identities
+                let (s, c) = p.heading.sin_cos();
+                w.push(&[
+                    cos * dx + sin * dy,
+                    -sin * dx + cos * dy,
+                    c * cos + s * sin,
+                    s * cos - c * sin,
+                    v,
+                ]);
             }
             Err(_) => w.push(&[0.0; PLAN_FEATURES]),
         }

@@ -53,6 +53,8 @@ impl EnvPlanner {
     }
 }
 
+/// Plan length reserved per env: 8 s at 10 Hz and the current state (log replay, PDM).
+const PLAN_STATES: usize = 81;
 /// Below this many envs the step runs on the calling thread.
 const PARALLEL_MIN_ENVS: usize = 16;
 /// Envs per rayon task.
@@ -101,9 +103,15 @@ struct Slot {
 }
 
 impl Slot {
-    fn new(config: &EnvConfig) -> Result<Self, RlError> {
+    fn new(config: &EnvConfig, scenarios: &[Scenario]) -> Result<Self, RlError> {
+        let agents = scenarios.iter().map(|s| s.agents.len()).max().unwrap_or(0);
+        let lights = scenarios
+            .iter()
+            .map(|s| s.traffic_lights.len())
+            .max()
+            .unwrap_or(0);
         Ok(Self {
-            episode: Episode::new(),
+            episode: Episode::with_capacity(agents, lights, PLAN_STATES),
             planner: None,
             actuator: Actuator::new(config.actuator).map_err(|e| RlError::Config {
                 field: "actuator",
@@ -461,7 +469,7 @@ impl VecEnv {
         let model = config.vehicle()?;
         let obs_size = observation_size(&config.observation);
         let slots = (0..num_envs)
-            .map(|_| Slot::new(&config))
+            .map(|_| Slot::new(&config, &scenarios))
             .collect::<Result<Vec<_>, _>>()?;
         Ok(Self {
             scenarios,
@@ -614,10 +622,7 @@ impl VecEnv {
             resetting,
         };
         let d = *obs_size;
-        let work = |(i, (((slot, &c), o), f)): (
-            usize,
-            (((&mut Slot, &(Command, [f64; 2])), &mut [f32]), &mut [f32]),
-        )| { slot.step(i, &sh, c, o, f) };
+        let work = |(i, (((slot, &c), o), f)): WorkItem| slot.step(i, &sh, c, o, f);
         if slots.len() < PARALLEL_MIN_ENVS {
             slots
                 .iter_mut()
@@ -675,6 +680,15 @@ impl VecEnv {
         }
     }
 }
+
+/// One env's share of a step: index, slot, command, observation row, final-observation row.
+type WorkItem<'a> = (
+    usize,
+    (
+        ((&'a mut Slot, &'a (Command, [f64; 2])), &'a mut [f32]),
+        &'a mut [f32],
+    ),
+);
 
 /// Names of the action components.
 const ACTION_NAMES: [&str; 2] = ["acceleration", "steering_rate"];

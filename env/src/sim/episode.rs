@@ -51,6 +51,20 @@ impl Episode {
         Self::default()
     }
 
+    /// An episode with room for scenarios of up to `agents` agents and `lights` traffic
+    /// lights and plans of up to `plan_states` states: stepping and resetting such scenarios
+    /// allocates nothing (with log-replay agents and without recording).
+    pub fn with_capacity(agents: usize, lights: usize, plan_states: usize) -> Self {
+        let mut e = Self::new();
+        e.ego_window.reserve(WINDOW_CAPACITY);
+        e.agent_window = (0..WINDOW_CAPACITY)
+            .map(|_| Vec::with_capacity(agents))
+            .collect();
+        e.lights.reserve(lights);
+        e.trajectory.reserve(plan_states);
+        e
+    }
+
     /// Starts `scenario` at iteration `start` (0 for a full run) in `mode`. The ego starts at
     /// its logged state, or at `ego` when given (a perturbed start); the history buffer holds
     /// the logged frames before it. With `record`, the whole run is kept for

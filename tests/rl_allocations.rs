@@ -1,0 +1,82 @@
+//! The vectorized environment's step allocates nothing once warm, resets included (log
+//! replay planner, log agents, no recording). Counted with a global allocator wrapper; this
+//! file holds a single test so that nothing else allocates concurrently. Fewer than 16
+//! envs step on the calling thread, so rayon's own bookkeeping is not counted here
+//! (`gapsim bench env` reports the count with rayon).
+
+use gapsim::env::rl::{
+    AutoresetMode, EnvConfig, EnvPlanner, ObservationConfig, Perturbation, TerminationConfig,
+    VecEnv, VectorEnv,
+};
+use gapsim::env::scenario::generate::generate;
+use gapsim::env::scenario::{Scenario, ScenarioType};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Arc;
+
+struct Counting;
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn env_step_allocates_nothing_after_warm_up() {
+    let suite: Arc<[Scenario]> = [
+        (ScenarioType::StartingLeftTurn, 5),
+        (ScenarioType::NearMultipleVehicles, 1),
+        (ScenarioType::StoppingWithLead, 3),
+    ]
+    .iter()
+    .map(|&(t, seed)| generate(t, seed).unwrap())
+    .collect::<Vec<_>>()
+    .into();
+    for autoreset in [AutoresetMode::NextStep, AutoresetMode::SameStep] {
+        let config = EnvConfig {
+            autoreset,
+            random_start: true,
+            perturbation: Some(Perturbation::default()),
+            termination: TerminationConfig {
+                max_deviation_m: Some(1.0),
+                ..TerminationConfig::default()
+            },
+            observation: ObservationConfig {
+                agents: 8,
+                lane_points: 4,
+                ..ObservationConfig::default()
+            },
+            ..EnvConfig::default()
+        };
+        let mut env = VecEnv::new(suite.clone(), EnvPlanner::log_replay(), 4, config).unwrap();
+        env.reset(0).unwrap();
+        let actions = [0.4f32, 0.1, -0.3, 0.0, 0.0, -0.2, 1.0, 1.0];
+        let mut episodes = 0;
+        for _ in 0..100 {
+            episodes += env.step(&actions).unwrap().finished.len();
+        }
+        let before = ALLOCATIONS.load(Ordering::Relaxed);
+        for _ in 0..600 {
+            episodes += env.step(&actions).unwrap().finished.len();
+        }
+        let allocations = ALLOCATIONS.load(Ordering::Relaxed) - before;
+        assert_eq!(allocations, 0, "{autoreset:?}");
+        assert!(
+            episodes > 20,
+            "resets are part of the measurement: {episodes}"
+        );
+    }
+}
