@@ -383,7 +383,7 @@ fn reward_terms_are_reported_per_step_and_sum_to_the_reward() {
         let rewards = v.reward.to_vec();
         ended += v.finished.len();
         for (i, r) in rewards.iter().enumerate() {
-            let terms = &env.reward_terms()[i * REWARD_TERMS..(i + 1) * REWARD_TERMS];
+            let terms = &env.reward_terms().unwrap()[i * REWARD_TERMS..(i + 1) * REWARD_TERMS];
             let sum: f32 = terms.iter().sum();
             assert!((sum - r).abs() < 1e-5, "env {i}: {terms:?} vs {r}");
             assert!(

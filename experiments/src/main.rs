@@ -2,10 +2,13 @@
 
 mod alloc_count;
 mod bench;
+mod chart;
 mod generate;
 mod scenarios;
 mod simulate;
+mod study;
 mod track;
+mod train;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -36,6 +39,10 @@ enum Command {
     ImportWomd(scenarios::ImportArgs),
     /// Run a suite in closed loop (CLS) or open loop (OLS) and score it as nuPlan does.
     Simulate(simulate::SimulateArgs),
+    /// The imitation-gap table: log replay behind perfect tracking, LQR, iLQR and the RL adapter.
+    ImitationGap(study::GapArgs),
+    /// Train the RL adapter (PPO) behind a frozen planner; resumable.
+    TrainAdapter(train::TrainArgs),
     /// Inspect scenario files.
     #[command(subcommand)]
     Scenario(scenarios::ScenarioCommand),
@@ -54,6 +61,8 @@ fn main() -> ExitCode {
         Command::Scenario(cmd) => scenarios::scenario(cmd),
         Command::Simulate(args) => simulate::simulate(args),
         Command::Render(args) => scenarios::render(args),
+        Command::TrainAdapter(args) => train::train(args),
+        Command::ImitationGap(args) => study::imitation_gap(args),
     };
     match result {
         Ok(code) => code,

@@ -4,18 +4,21 @@
 use crate::generate::suite_path;
 use anyhow::{bail, Context, Result};
 use clap::Args;
+use gapsim_adapter::AdapterCheckpoint;
 use gapsim_env::dynamics::{ActuatorConfig, VehicleModel};
 use gapsim_env::metrics::{closed_loop_score, open_loop_score};
 use gapsim_env::planner::{IdmPlanner, LogReplay, PdmClosed, Planner};
+use gapsim_env::rl::EnvPlanner;
 use gapsim_env::scenario::generate::{generate_suite, suite_size};
 use gapsim_env::scenario::{load_scenario, load_suite, save_suite, Scenario};
 use gapsim_env::sim::{run_batch, SimMode};
-use gapsim_env::tracker::{Controller, ControllerKind};
+use gapsim_env::tracker::{Controller, ControllerKind, TwoStageController};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::sync::Arc;
 use std::time::Instant;
 
 /// Arguments of `gapsim simulate`.
@@ -28,7 +31,7 @@ pub struct SimulateArgs {
     /// Planner: log-replay, idm or pdm-closed.
     #[arg(long, default_value = "log-replay")]
     planner: String,
-    /// Tracker: perfect, lqr or ilqr.
+    /// Tracker: perfect, lqr, ilqr, or rl:PATH (an RL adapter checkpoint).
     #[arg(long, default_value = "lqr")]
     tracker: String,
     /// Vehicle model: kinematic or dynamic.
@@ -49,102 +52,160 @@ pub struct SimulateArgs {
 }
 
 /// Per-scenario outcome: metric (name, score) pairs and the score, or the error.
-struct Row {
-    name: String,
-    scenario_type: String,
-    metrics: Vec<(&'static str, f64)>,
-    score: Option<f64>,
-    error: Option<String>,
+pub struct Row {
+    /// Scenario name.
+    pub name: String,
+    /// Scenario type (or `untagged`).
+    pub scenario_type: String,
+    /// (metric, score) pairs.
+    pub metrics: Vec<(&'static str, f64)>,
+    /// The scenario's score, if it ran.
+    pub score: Option<f64>,
+    /// Why it failed.
+    pub error: Option<String>,
 }
 
-fn load_scenarios(spec: &str, seed: u64) -> Result<(String, Vec<Scenario>)> {
-    let path = Path::new(spec);
-    if path.is_file() {
-        let bytes = std::fs::read(path).with_context(|| format!("cannot read {spec}"))?;
-        let scenarios = if bytes.starts_with(b"GAPSUITE") {
-            load_suite(path)?.scenarios
-        } else {
-            vec![load_scenario(path)?]
+/// The planners selectable by name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PlannerSpec {
+    /// nuPlan's log-replay planner.
+    LogReplay,
+    /// The IDM planner.
+    Idm,
+    /// PDM-Closed.
+    PdmClosed,
+}
+
+impl PlannerSpec {
+    /// The planner of that name.
+    pub fn parse(name: &str) -> Result<Self> {
+        Ok(match name {
+            "log-replay" => Self::LogReplay,
+            "idm" => Self::Idm,
+            "pdm-closed" => Self::PdmClosed,
+            other => bail!("unknown --planner '{other}': expected log-replay, idm or pdm-closed"),
+        })
+    }
+
+    /// A fresh planner (one per scenario: IDM and PDM-Closed keep per-scenario state).
+    pub fn make(&self) -> Box<dyn Planner> {
+        match self {
+            Self::LogReplay => Box::new(LogReplay),
+            Self::Idm => Box::new(IdmPlanner::default()),
+            Self::PdmClosed => Box::new(PdmClosed::default()),
+        }
+    }
+
+    /// The planner as the RL environment's frozen planner.
+    pub fn env_planner(self) -> EnvPlanner {
+        EnvPlanner::PerEpisode(Arc::new(move |_: &Scenario| self.make()))
+    }
+}
+
+/// The trackers selectable by name: nuPlan's controllers or a trained RL adapter.
+#[derive(Debug, Clone)]
+pub enum TrackerSpec {
+    /// Perfect tracking, LQR or iLQR.
+    Classic(ControllerKind),
+    /// An RL adapter checkpoint (`rl:PATH`).
+    Rl(Arc<AdapterCheckpoint>),
+}
+
+impl TrackerSpec {
+    /// `perfect`, `lqr`, `ilqr` or `rl:PATH` (the checkpoint is read and checked here).
+    pub fn parse(name: &str) -> Result<Self> {
+        if let Some(path) = name.strip_prefix("rl:") {
+            let checkpoint =
+                AdapterCheckpoint::load(path).with_context(|| format!("--tracker {name}"))?;
+            // a tracker per scenario runs on each rayon thread: one torch thread each
+            tch::set_num_threads(1);
+            return Ok(Self::Rl(Arc::new(checkpoint)));
+        }
+        ControllerKind::from_name(name)
+            .map(Self::Classic)
+            .with_context(|| {
+                format!("unknown --tracker '{name}': expected perfect, lqr, ilqr or rl:PATH")
+            })
+    }
+
+    /// The name as reports print it (`rl` for an adapter).
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Classic(k) => k.name(),
+            Self::Rl(_) => "rl-adapter",
+        }
+    }
+
+    /// A controller driving `model`.
+    pub fn build(&self, model: &VehicleModel) -> Result<Box<dyn Controller>> {
+        Ok(match self {
+            Self::Classic(k) => k.build(model.clone(), ActuatorConfig::default())?,
+            Self::Rl(c) => Box::new(TwoStageController::new(c.tracker()?, model.clone())),
+        })
+    }
+}
+
+/// Per-scenario outcomes of a suite run and its nuPlan summary.
+pub struct SuiteRun {
+    /// One row per scenario, in suite order.
+    pub rows: Vec<Row>,
+    /// Final score (failed scenarios score 0), in [0, 100].
+    pub final_score: f64,
+    /// Wall time [s].
+    pub wall_s: f64,
+}
+
+impl SuiteRun {
+    /// Mean of each metric over the scenarios that ran, by name.
+    pub fn metric_means(&self) -> Vec<(&'static str, f64)> {
+        let ok: Vec<&Row> = self.rows.iter().filter(|r| r.error.is_none()).collect();
+        let Some(first) = ok.first() else {
+            return Vec::new();
         };
-        return Ok((spec.to_owned(), scenarios));
-    }
-    let per_type = suite_size(spec, None)
-        .with_context(|| format!("--suite '{spec}' is neither a file nor a suite name"))?;
-    let file = suite_path(Path::new("data/suites"), spec, seed, per_type);
-    if file.is_file() {
-        return Ok((spec.to_owned(), load_suite(&file)?.scenarios));
-    }
-    if spec == "synth-test14-hard" {
-        bail!("{} is missing: run `gapsim generate --suite synth-test14-hard` first (it runs PDM-Closed on synth-val14)", file.display());
-    }
-    eprintln!("generating {spec} (seed {seed}) into {}", file.display());
-    let suite = generate_suite(spec, seed, per_type, &|_, _| {})?;
-    save_suite(&file, &suite)?;
-    Ok((spec.to_owned(), suite.scenarios))
-}
-
-fn csv_field(s: &str) -> String {
-    if s.contains([',', '"', '\n']) {
-        format!("\"{}\"", s.replace('"', "\"\""))
-    } else {
-        s.to_owned()
+        first
+            .metrics
+            .iter()
+            .enumerate()
+            .map(|(j, (name, _))| {
+                (
+                    *name,
+                    ok.iter().map(|r| r.metrics[j].1).sum::<f64>() / ok.len() as f64,
+                )
+            })
+            .collect()
     }
 }
 
-/// `gapsim simulate`.
-pub fn simulate(args: SimulateArgs) -> Result<ExitCode> {
-    let make_planner: fn() -> Box<dyn Planner> = match args.planner.as_str() {
-        "log-replay" => || Box::new(LogReplay),
-        "idm" => || Box::new(IdmPlanner::default()),
-        "pdm-closed" => || Box::new(PdmClosed::default()),
-        other => bail!("unknown --planner '{other}': expected log-replay, idm or pdm-closed"),
-    };
-    let kind = ControllerKind::from_name(&args.tracker).with_context(|| {
-        format!(
-            "unknown --tracker '{}': expected perfect, lqr or ilqr",
-            args.tracker
-        )
-    })?;
-    let model = VehicleModel::from_name(&args.vehicle_model).with_context(|| {
-        format!(
-            "unknown --vehicle-model '{}': expected one of {}",
-            args.vehicle_model,
-            VehicleModel::NAMES.join(", ")
-        )
-    })?;
-    let reactive = match args.agents.as_str() {
-        "log" => false,
-        "idm" => true,
-        other => bail!("unknown --agents '{other}': expected log or idm"),
-    };
-    let mode = match (args.mode.as_str(), reactive) {
-        ("closed", false) => SimMode::ClosedLoopNonReactive,
-        ("closed", true) => SimMode::ClosedLoopReactive,
-        ("open", false) => SimMode::OpenLoop,
-        ("open", true) => bail!("--mode open replays the log: it takes --agents log"),
-        (other, _) => bail!("unknown --mode '{other}': expected closed or open"),
-    };
-    let (suite_name, scenarios) = load_scenarios(&args.suite, args.seed)?;
-    if scenarios.is_empty() {
-        bail!("{suite_name}: no scenarios");
-    }
+/// Runs every scenario with the planner, tracker and vehicle model in `mode`, with a
+/// progress bar labelled `label`, and scores it (CLS, or OLS in open loop).
+pub fn run_suite(
+    scenarios: &[Scenario],
+    planner: PlannerSpec,
+    tracker: &TrackerSpec,
+    model: &VehicleModel,
+    mode: SimMode,
+    label: &str,
+) -> Result<SuiteRun> {
+    // surface a tracker that cannot be built before the batch starts
+    drop(tracker.build(model)?);
     let bar = ProgressBar::new(scenarios.len() as u64);
     bar.set_style(
-        ProgressStyle::with_template(
-            "simulating [{bar:40}] {pos}/{len} scenarios ({elapsed}, eta {eta})",
-        )
+        ProgressStyle::with_template(&format!(
+            "{label} [{{bar:40}}] {{pos}}/{{len}} scenarios ({{elapsed}}, eta {{eta}})"
+        ))
         .context("progress template")?
         .progress_chars("=> "),
     );
     let start = Instant::now();
     let make_controller = || -> Box<dyn Controller> {
-        kind.build(model.clone(), ActuatorConfig::default())
-            .expect("default controllers are valid")
+        tracker
+            .build(model)
+            .expect("the tracker was built once above from the same checkpoint bytes")
     };
     let results = run_batch(
-        &scenarios,
+        scenarios,
         mode,
-        &make_planner,
+        &|| planner.make(),
         &make_controller,
         &|s, h| match mode {
             SimMode::OpenLoop => {
@@ -171,7 +232,7 @@ pub fn simulate(args: SimulateArgs) -> Result<ExitCode> {
         &|done, _| bar.set_position(done as u64),
     );
     bar.finish_and_clear();
-    let wall = start.elapsed().as_secs_f64();
+    let wall_s = start.elapsed().as_secs_f64();
     let rows: Vec<Row> = scenarios
         .iter()
         .zip(results)
@@ -195,16 +256,91 @@ pub fn simulate(args: SimulateArgs) -> Result<ExitCode> {
             }
         })
         .collect();
-
     // nuPlan's summary: a failed scenario scores 0.
+    let final_score =
+        100.0 * rows.iter().map(|r| r.score.unwrap_or(0.0)).sum::<f64>() / rows.len().max(1) as f64;
+    Ok(SuiteRun {
+        rows,
+        final_score,
+        wall_s,
+    })
+}
+
+/// Loads a suite by name (generated into data/suites if missing; `per_type` sizes
+/// synth-train), or a suite or scenario file.
+pub fn load_scenarios(
+    spec: &str,
+    seed: u64,
+    per_type: Option<usize>,
+) -> Result<(String, Vec<Scenario>)> {
+    let path = Path::new(spec);
+    if path.is_file() {
+        let bytes = std::fs::read(path).with_context(|| format!("cannot read {spec}"))?;
+        let scenarios = if bytes.starts_with(b"GAPSUITE") {
+            load_suite(path)?.scenarios
+        } else {
+            vec![load_scenario(path)?]
+        };
+        return Ok((spec.to_owned(), scenarios));
+    }
+    let per_type = suite_size(spec, per_type)
+        .with_context(|| format!("--suite '{spec}' is neither a file nor a suite name"))?;
+    let file = suite_path(Path::new("data/suites"), spec, seed, per_type);
+    if file.is_file() {
+        return Ok((spec.to_owned(), load_suite(&file)?.scenarios));
+    }
+    if spec == "synth-test14-hard" {
+        bail!("{} is missing: run `gapsim generate --suite synth-test14-hard` first (it runs PDM-Closed on synth-val14)", file.display());
+    }
+    eprintln!("generating {spec} (seed {seed}) into {}", file.display());
+    let suite = generate_suite(spec, seed, per_type, &|_, _| {})?;
+    save_suite(&file, &suite)?;
+    Ok((spec.to_owned(), suite.scenarios))
+}
+
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_owned()
+    }
+}
+
+/// `gapsim simulate`.
+pub fn simulate(args: SimulateArgs) -> Result<ExitCode> {
+    let planner = PlannerSpec::parse(&args.planner)?;
+    let tracker = TrackerSpec::parse(&args.tracker)?;
+    let model = VehicleModel::from_name(&args.vehicle_model).with_context(|| {
+        format!(
+            "unknown --vehicle-model '{}': expected one of {}",
+            args.vehicle_model,
+            VehicleModel::NAMES.join(", ")
+        )
+    })?;
+    let reactive = match args.agents.as_str() {
+        "log" => false,
+        "idm" => true,
+        other => bail!("unknown --agents '{other}': expected log or idm"),
+    };
+    let mode = match (args.mode.as_str(), reactive) {
+        ("closed", false) => SimMode::ClosedLoopNonReactive,
+        ("closed", true) => SimMode::ClosedLoopReactive,
+        ("open", false) => SimMode::OpenLoop,
+        ("open", true) => bail!("--mode open replays the log: it takes --agents log"),
+        (other, _) => bail!("unknown --mode '{other}': expected closed or open"),
+    };
+    let (suite_name, scenarios) = load_scenarios(&args.suite, args.seed, None)?;
+    if scenarios.is_empty() {
+        bail!("{suite_name}: no scenarios");
+    }
+    let run = run_suite(&scenarios, planner, &tracker, &model, mode, "simulating")?;
+    let (rows, final_score, wall) = (&run.rows, run.final_score, run.wall_s);
     let mut per_type: BTreeMap<String, (f64, usize)> = BTreeMap::new();
-    for r in &rows {
+    for r in rows {
         let e = per_type.entry(r.scenario_type.clone()).or_default();
         e.0 += r.score.unwrap_or(0.0);
         e.1 += 1;
     }
-    let final_score =
-        100.0 * rows.iter().map(|r| r.score.unwrap_or(0.0)).sum::<f64>() / rows.len() as f64;
     let failed = rows.iter().filter(|r| r.error.is_some()).count();
     let label = match mode {
         SimMode::OpenLoop => "OLS",
@@ -215,7 +351,7 @@ pub fn simulate(args: SimulateArgs) -> Result<ExitCode> {
         "{suite_name}: {} scenarios, planner {}, tracker {}, vehicle {}, agents {} ({:.1} s)",
         rows.len(),
         args.planner,
-        kind.name(),
+        tracker.name(),
         model.name(),
         args.agents,
         wall
@@ -230,12 +366,13 @@ pub fn simulate(args: SimulateArgs) -> Result<ExitCode> {
         rows.len(),
         final_score
     );
-    // mean of each metric over the scenarios that ran
-    let ok: Vec<&Row> = rows.iter().filter(|r| r.error.is_none()).collect();
-    if let Some(first) = ok.first() {
-        println!("metric means over {} scenarios:", ok.len());
-        for (j, (name, _)) in first.metrics.iter().enumerate() {
-            let mean = ok.iter().map(|r| r.metrics[j].1).sum::<f64>() / ok.len() as f64;
+    let means = run.metric_means();
+    if !means.is_empty() {
+        println!(
+            "metric means over {} scenarios:",
+            rows.iter().filter(|r| r.error.is_none()).count()
+        );
+        for (name, mean) in means {
             println!("  {name:<40} {mean:.4}");
         }
     }
@@ -259,7 +396,7 @@ pub fn simulate(args: SimulateArgs) -> Result<ExitCode> {
             "scenario,scenario_type,{},score,error",
             names.join(",")
         );
-        for r in &rows {
+        for r in rows {
             let metric_cells: Vec<String> = if r.metrics.is_empty() {
                 vec![String::new(); names.len()]
             } else {
@@ -289,7 +426,7 @@ pub fn simulate(args: SimulateArgs) -> Result<ExitCode> {
             "config": {
                 "suite": suite_name,
                 "planner": args.planner,
-                "tracker": kind.name(),
+                "tracker": args.tracker,
                 "vehicle_model": model.name(),
                 "agents": args.agents,
                 "mode": mode.name(),

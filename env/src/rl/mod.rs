@@ -20,7 +20,9 @@ pub use config::{
     ActionConfig, EnvConfig, EpisodeOrder, ObservationConfig, Perturbation, RewardWeights,
     TerminationConfig,
 };
-pub use observation::{observation_layout, observation_size, OBSERVATION_VERSION};
+pub use observation::{
+    observation_layout, observation_size, tracking_observation, OBSERVATION_VERSION,
+};
 pub use reward::{RewardTerms, REWARD_TERMS, REWARD_TERM_NAMES};
 pub use vec_env::{EnvPlanner, PlannerFactory, VecEnv};
 
@@ -140,6 +142,11 @@ pub trait VectorEnv: Send {
     fn reset(&mut self, seed: u64) -> Result<StepView<'_>, RlError>;
     /// Applies one action row per env (`num_envs * action_size`, normalised to [-1, 1]).
     fn step(&mut self, actions: &[f32]) -> Result<StepView<'_>, RlError>;
+    /// The weighted reward terms of the last step (`num_envs * REWARD_TERMS`, order of
+    /// [`REWARD_TERM_NAMES`]), for envs that report them.
+    fn reward_terms(&self) -> Option<&[f32]> {
+        None
+    }
 }
 
 /// Errors of the environment's API (bad arguments; failures inside an episode end that

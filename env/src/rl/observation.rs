@@ -14,7 +14,7 @@
 //! - `lane_points` points of the nearest lane's centre line ahead of the ego, every
 //!   `lane_spacing_m` along it (following its first successor): `x, y`, `1` (present).
 
-use super::ObservationConfig;
+use super::{ObservationConfig, RlError};
 use crate::geometry::{wrap_angle, Pose};
 use crate::scenario::Scenario;
 use crate::state::EgoState;
@@ -49,9 +49,52 @@ pub fn observation_layout(config: &ObservationConfig) -> String {
     )
 }
 
+/// The observation of a tracker that sees only the ego state and the plan (what the
+/// `Tracker` interface gives): the layout must have no agents and no lane points.
+/// `prev_action` is the previous normalised action (0 at an episode's start).
+pub fn tracking_observation(
+    config: &ObservationConfig,
+    ego: &EgoState,
+    plan: &Trajectory,
+    now_us: i64,
+    prev_action: [f64; 2],
+    out: &mut [f32],
+) -> Result<(), RlError> {
+    if config.agents > 0 || config.lane_points > 0 {
+        return Err(RlError::Config {
+            field: "observation",
+            problem: format!(
+                "a tracker sees no agents or lanes: needs agents = 0 and lane_points = 0, got {} and {}",
+                config.agents, config.lane_points
+            ),
+        });
+    }
+    if out.len() != observation_size(config) {
+        return Err(RlError::Config {
+            field: "observation",
+            problem: format!(
+                "output row has {} values, the layout has {}",
+                out.len(),
+                observation_size(config)
+            ),
+        });
+    }
+    let input = ObservationInput {
+        scenario: None,
+        ego,
+        agents: &[],
+        plan,
+        now_us,
+        prev_action,
+    };
+    write_observation(config, &input, out);
+    Ok(())
+}
+
 /// Everything an observation is computed from.
 pub(crate) struct ObservationInput<'a> {
-    pub scenario: &'a Scenario,
+    /// The scenario (for lane points; `None` only when the layout has none).
+    pub scenario: Option<&'a Scenario>,
     pub ego: &'a EgoState,
     pub agents: &'a [crate::scenario::AgentState],
     pub plan: &'a Trajectory,
@@ -100,8 +143,8 @@ pub(crate) fn write_observation(
     if config.agents > 0 {
         write_agents(config, input, &frame, &mut w);
     }
-    if config.lane_points > 0 {
-        write_lane(config, input.scenario, &frame, &mut w);
+    if let Some(scenario) = input.scenario.filter(|_| config.lane_points > 0) {
+        write_lane(config, scenario, &frame, &mut w);
     }
     debug_assert_eq!(w.at, w.out.len());
 }
@@ -153,7 +196,9 @@ fn write_agents(
     let (s, c) = frame.heading.sin_cos();
     for &(_, i) in &best[..found] {
         let a = &input.agents[i];
-        let track = &input.scenario.agents[i];
+        let Some(track) = input.scenario.map(|s| &s.agents[i]) else {
+            continue;
+        };
         let (x, y) = frame.to_local(a.x, a.y);
         let dh = wrap_angle(a.heading - frame.heading);
         let (vx, vy) = (c * a.vx + s * a.vy, -s * a.vx + c * a.vy);

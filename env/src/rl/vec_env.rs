@@ -362,7 +362,7 @@ impl Slot {
     fn observe(&self, sh: &Shared, out: &mut [f32]) {
         let scenario = self.scenario_of(sh);
         let input = ObservationInput {
-            scenario,
+            scenario: Some(scenario),
             ego: self.episode.ego(),
             agents: self.episode.agents(),
             plan: self.episode.trajectory(),
@@ -513,12 +513,6 @@ impl VecEnv {
     /// The index of the scenario env `env` is running.
     pub fn scenario_index(&self, env: usize) -> usize {
         self.slots[env].scenario
-    }
-
-    /// The weighted reward terms of the last step, `num_envs * REWARD_TERMS`, row-major in the
-    /// order of [`super::REWARD_TERM_NAMES`].
-    pub fn reward_terms(&self) -> &[f32] {
-        &self.terms
     }
 
     /// Resets the envs selected by `mask` (all when `None`). With a seed, env `i`'s generator
@@ -754,6 +748,10 @@ impl VectorEnv for VecEnv {
 
     fn reset(&mut self, seed: u64) -> Result<StepView<'_>, RlError> {
         self.reset_envs(Some(seed), None)
+    }
+
+    fn reward_terms(&self) -> Option<&[f32]> {
+        Some(&self.terms)
     }
 
     fn step(&mut self, actions: &[f32]) -> Result<StepView<'_>, RlError> {

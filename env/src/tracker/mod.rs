@@ -73,6 +73,10 @@ pub enum TrackError {
 
 /// Turns the planned trajectory and the current ego state into a control command.
 pub trait Tracker: Send {
+    /// Prepares for a new episode (trackers with memory, such as the RL adapter's previous
+    /// action, clear it; nuPlan's trackers have none).
+    fn reset(&mut self) {}
+
     /// The command to apply from `current_us` to `next_us` (microseconds).
     fn track(
         &mut self,
@@ -84,6 +88,10 @@ pub trait Tracker: Send {
 }
 
 impl<T: Tracker + ?Sized> Tracker for Box<T> {
+    fn reset(&mut self) {
+        (**self).reset();
+    }
+
     fn track(
         &mut self,
         current_us: i64,
@@ -170,6 +178,7 @@ impl<T: Tracker, M: MotionModel> TwoStageController<T, M> {
 
 impl<T: Tracker, M: MotionModel> Controller for TwoStageController<T, M> {
     fn reset(&mut self, state: &EgoState) {
+        self.tracker.reset();
         self.actuator.reset(state);
     }
 

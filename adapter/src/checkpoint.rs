@@ -1,0 +1,314 @@
+//! The checkpoint file: one safetensors file holding a whole training run.
+//!
+//! Tensors (f32, little-endian): the policy's variables under their
+//! [`ActorCritic`] names (so `VarStore::load` reads the weights
+//! directly, and Python's `safetensors.safe_open` too), and Adam's moments under
+//! `adam.m.<name>` and `adam.v.<name>`. The safetensors `__metadata__` entry
+//! `gapsim_adapter` holds the [`CheckpointHeader`] as JSON: format, sizes, the caller's
+//! observation layout and free-form metadata, the config, the observation normaliser (f64,
+//! written exactly), the update counter and Adam's step count.
+//!
+//! Files are written atomically: to a temporary file in the same directory, fsynced, then
+//! renamed over the target, and the directory fsynced; a crash leaves either the old or
+//! the new checkpoint. Reading validates everything and returns an error naming the file
+//! for a missing, truncated or corrupt file, a different observation layout, or tensors
+//! of the wrong name or shape; it never panics on a bad file.
+
+use std::borrow::Cow;
+use std::collections::{BTreeMap, HashMap};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use safetensors::{Dtype, SafeTensors, View};
+use serde::{Deserialize, Serialize};
+use tch::{Device, Kind, Tensor};
+
+use crate::config::PpoConfig;
+use crate::normalizer::ObsNormalizer;
+use crate::policy::ActorCritic;
+use crate::{init_rng, AdapterError};
+
+/// Everything in a checkpoint besides the tensors.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CheckpointHeader {
+    /// [`CheckpointHeader::FORMAT`].
+    pub format: String,
+    /// Length of an observation row.
+    pub obs_size: usize,
+    /// Length of an action row.
+    pub action_size: usize,
+    /// The caller's description of the observation layout (checked on load).
+    pub observation_layout: String,
+    /// The run's hyperparameters (they also define the network's shapes).
+    pub config: PpoConfig,
+    /// The observation statistics.
+    pub normalizer: ObsNormalizer,
+    /// Updates done.
+    pub updates_done: u64,
+    /// Env steps done.
+    pub global_step: u64,
+    /// Adam's step count.
+    pub adam_step: u64,
+    /// Free-form metadata of the caller (git revision, env config, ...).
+    pub meta: serde_json::Value,
+}
+
+impl CheckpointHeader {
+    /// The format tag of this version of the file.
+    pub const FORMAT: &'static str = "gapsim-adapter-checkpoint/1";
+}
+
+/// A checkpoint read from a file: its header and its (CPU) tensors by name.
+#[derive(Debug)]
+pub struct Checkpoint {
+    /// The header.
+    pub header: CheckpointHeader,
+    path: PathBuf,
+    tensors: BTreeMap<String, Tensor>,
+}
+
+impl Checkpoint {
+    /// Name prefix of Adam's first moments.
+    pub const ADAM_M: &'static str = "adam.m.";
+    /// Name prefix of Adam's second moments.
+    pub const ADAM_V: &'static str = "adam.v.";
+    /// The safetensors metadata key of the header.
+    pub const METADATA_KEY: &'static str = "gapsim_adapter";
+
+    /// Writes `header` and `tensors` (float tensors on any device) to `path` atomically.
+    pub fn write(
+        path: &Path,
+        header: &CheckpointHeader,
+        tensors: &[(String, Tensor)],
+    ) -> Result<(), AdapterError> {
+        let bad = |problem: String| AdapterError::Checkpoint {
+            path: path.to_path_buf(),
+            problem,
+        };
+        let raw = tensors
+            .iter()
+            .map(|(name, t)| RawTensor::from_tensor(t).map(|raw| (name.clone(), raw)))
+            .collect::<Result<Vec<_>, tch::TchError>>()?;
+        let json = serde_json::to_string(header)
+            .map_err(|e| bad(format!("cannot encode the header: {e}")))?;
+        let metadata = HashMap::from([(Self::METADATA_KEY.to_string(), json)]);
+        let bytes =
+            safetensors::serialize(raw.iter().map(|(n, r)| (n.as_str(), r)), &Some(metadata))
+                .map_err(|e| bad(format!("cannot encode the tensors: {e:?}")))?;
+        write_atomically(path, &bytes).map_err(|source| AdapterError::Io {
+            path: path.to_path_buf(),
+            source,
+        })
+    }
+
+    /// Reads and validates the checkpoint at `path`, which must have been trained on
+    /// observations of `expected_layout`.
+    pub fn read(path: &Path, expected_layout: &str) -> Result<Self, AdapterError> {
+        Self::from_bytes(&read_file(path)?, path, Some(expected_layout))
+    }
+
+    /// Parses and validates a checkpoint held in memory (`path` names it in errors); with
+    /// `expected_layout`, its observation layout must be that one.
+    pub fn from_bytes(
+        bytes: &[u8],
+        path: &Path,
+        expected_layout: Option<&str>,
+    ) -> Result<Self, AdapterError> {
+        let bad = |problem: String| AdapterError::Checkpoint {
+            path: path.to_path_buf(),
+            problem,
+        };
+        let not_safetensors = |e: safetensors::SafeTensorError| {
+            bad(format!(
+                "not a valid safetensors file (truncated or corrupt?): {e:?}"
+            ))
+        };
+        let (_, metadata) = SafeTensors::read_metadata(bytes).map_err(not_safetensors)?;
+        let json = metadata
+            .metadata()
+            .as_ref()
+            .and_then(|m| m.get(Self::METADATA_KEY))
+            .ok_or_else(|| {
+                bad(format!(
+                    "not a gapsim adapter checkpoint (no `{}` metadata)",
+                    Self::METADATA_KEY
+                ))
+            })?;
+        let header: CheckpointHeader =
+            serde_json::from_str(json).map_err(|e| bad(format!("invalid header: {e}")))?;
+        if header.format != CheckpointHeader::FORMAT {
+            return Err(bad(format!(
+                "format `{}`, this version reads `{}`",
+                header.format,
+                CheckpointHeader::FORMAT
+            )));
+        }
+        if let Some(expected) = expected_layout.filter(|&e| e != header.observation_layout) {
+            return Err(AdapterError::LayoutMismatch {
+                path: path.to_path_buf(),
+                stored: header.observation_layout,
+                expected: expected.to_string(),
+            });
+        }
+        header
+            .config
+            .validate()
+            .map_err(|e| bad(format!("invalid config: {e}")))?;
+        if header.obs_size == 0 || header.action_size == 0 {
+            return Err(bad("observation and action sizes must be positive".into()));
+        }
+        if !header.normalizer.is_valid() || header.normalizer.size() != header.obs_size {
+            return Err(bad(format!(
+                "invalid observation normaliser (expected {} finite components)",
+                header.obs_size
+            )));
+        }
+
+        let file = SafeTensors::deserialize(bytes).map_err(not_safetensors)?;
+        let mut tensors = BTreeMap::new();
+        for (name, view) in file.tensors() {
+            if view.dtype() != Dtype::F32 {
+                return Err(bad(format!(
+                    "tensor `{name}` is {:?}, expected F32",
+                    view.dtype()
+                )));
+            }
+            let shape: Vec<i64> = view.shape().iter().map(|&d| d as i64).collect();
+            // safetensors checked that the data is exactly numel * 4 bytes.
+            let tensor = Tensor::f_from_data_size(view.data(), &shape, Kind::Float)?;
+            tensors.insert(name, tensor);
+        }
+        Ok(Self {
+            header,
+            path: path.to_path_buf(),
+            tensors,
+        })
+    }
+
+    /// The file the checkpoint was read from.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// The tensors not taken yet, by name.
+    pub fn tensors(&self) -> &BTreeMap<String, Tensor> {
+        &self.tensors
+    }
+
+    /// Removes and returns tensor `name`, checking its shape.
+    pub fn take_tensor(&mut self, name: &str, shape: &[i64]) -> Result<Tensor, AdapterError> {
+        let bad = |problem: String| AdapterError::Checkpoint {
+            path: self.path.clone(),
+            problem,
+        };
+        let tensor = self
+            .tensors
+            .remove(name)
+            .ok_or_else(|| bad(format!("tensor `{name}` is missing")))?;
+        if tensor.size() != shape {
+            return Err(bad(format!(
+                "tensor `{name}` has shape {:?}, the config implies {shape:?}",
+                tensor.size()
+            )));
+        }
+        Ok(tensor)
+    }
+
+    /// Builds the actor-critic the header describes on `device` and takes its weights.
+    pub fn take_policy(&mut self, device: Device) -> Result<ActorCritic, AdapterError> {
+        let h = &self.header;
+        let policy = ActorCritic::new(
+            h.obs_size,
+            h.action_size,
+            &h.config.hidden,
+            h.config.log_std,
+            device,
+            &mut init_rng(h.config.seed),
+        )?;
+        for (name, mut var) in policy.named_parameters() {
+            let saved = self.take_tensor(&name, &var.size())?;
+            tch::no_grad(|| var.f_copy_(&saved))?;
+        }
+        Ok(policy)
+    }
+
+    /// Fails if tensors remain that nobody took (a file from another network).
+    pub fn expect_no_more_tensors(&self) -> Result<(), AdapterError> {
+        match self.tensors.keys().next() {
+            None => Ok(()),
+            Some(name) => Err(AdapterError::Checkpoint {
+                path: self.path.clone(),
+                problem: format!(
+                    "unexpected tensor `{name}` (the config does not describe this network)"
+                ),
+            }),
+        }
+    }
+}
+
+/// A tensor's shape and f32 little-endian bytes, as safetensors serialises them.
+struct RawTensor {
+    shape: Vec<usize>,
+    bytes: Vec<u8>,
+}
+
+impl RawTensor {
+    fn from_tensor(t: &Tensor) -> Result<Self, tch::TchError> {
+        let t = t
+            .f_to_device(Device::Cpu)?
+            .f_to_kind(Kind::Float)?
+            .f_contiguous()?;
+        let values = Vec::<f32>::try_from(&t.f_flatten(0, -1)?)?;
+        Ok(Self {
+            shape: t.size().iter().map(|&d| d as usize).collect(),
+            bytes: values.iter().flat_map(|x| x.to_le_bytes()).collect(),
+        })
+    }
+}
+
+impl View for &RawTensor {
+    fn dtype(&self) -> Dtype {
+        Dtype::F32
+    }
+
+    fn shape(&self) -> &[usize] {
+        &self.shape
+    }
+
+    fn data(&self) -> Cow<'_, [u8]> {
+        Cow::Borrowed(&self.bytes)
+    }
+
+    fn data_len(&self) -> usize {
+        self.bytes.len()
+    }
+}
+
+/// Writes `bytes` to a temporary file next to `path`, fsyncs it, renames it to `path` and
+/// fsyncs the directory.
+fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let dir = match path.parent() {
+        Some(dir) if !dir.as_os_str().is_empty() => dir,
+        _ => Path::new("."),
+    };
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let mut tmp = tempfile::Builder::new()
+        .prefix(&format!(".{name}.tmp-"))
+        .tempfile_in(dir)?;
+    tmp.write_all(bytes)?;
+    tmp.as_file().sync_all()?;
+    tmp.persist(path).map_err(|e| e.error)?;
+    std::fs::File::open(dir)?.sync_all()
+}
+
+/// The bytes of the file at `path`.
+pub(crate) fn read_file(path: &Path) -> Result<Vec<u8>, AdapterError> {
+    std::fs::read(path).map_err(|source| AdapterError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
