@@ -44,6 +44,9 @@ pub struct CheckpointHeader {
     pub config: PpoConfig,
     /// The observation statistics.
     pub normalizer: ObsNormalizer,
+    /// The discounted-return statistics of reward scaling (when `config.norm_reward`).
+    #[serde(default)]
+    pub reward_normalizer: Option<ObsNormalizer>,
     /// Updates done.
     pub updates_done: u64,
     /// Env steps done.
@@ -157,6 +160,15 @@ impl Checkpoint {
             .map_err(|e| bad(format!("invalid config: {e}")))?;
         if header.obs_size == 0 || header.action_size == 0 {
             return Err(bad("observation and action sizes must be positive".into()));
+        }
+        if header
+            .reward_normalizer
+            .as_ref()
+            .is_some_and(|r| !r.is_valid() || r.size() != 1)
+        {
+            return Err(bad(
+                "invalid reward normaliser (expected 1 finite component)".into(),
+            ));
         }
         if !header.normalizer.is_valid() || header.normalizer.size() != header.obs_size {
             return Err(bad(format!(

@@ -69,6 +69,11 @@ pub struct PpoConfig {
     pub update_epochs: usize,
     /// Normalise advantages per minibatch.
     pub norm_adv: bool,
+    /// Scale rewards by the running standard deviation of the discounted return (and clip
+    /// to +-10), as gymnasium's `NormalizeReward` in CleanRL's script: keeps the value
+    /// targets near 1, so that the critic's gradients do not dominate the shared gradient
+    /// clipping.
+    pub norm_reward: bool,
     /// PPO's clipping coefficient (policy ratio, and value change when `clip_vloss`).
     pub clip_coef: f64,
     /// Clip the value loss as in the PPO implementation details.
@@ -176,18 +181,19 @@ impl PpoConfig {
 }
 
 impl Default for PpoConfig {
-    /// A run that trains the adapter well on this machine in minutes: 2,000,000 env steps
+    /// A run that trains the adapter well on this machine in minutes: 10,000,000 env steps
     /// (the paper's 80,000 are about 500 episodes of 15 s, too few for PPO to converge on
     /// precise tracking); rollouts of 64 steps per env (with the command line's 128 envs,
     /// 8,192 steps per update); 4 minibatches of 2,048 and 5 epochs (large minibatches
     /// keep the update to about a third of the time of a rollout on two CPU cores,
     /// CleanRL's 32 x 10 would spend 90 % of the time in tiny optimiser steps); learning
-    /// rate 3e-4 annealed; an initial action noise of std 0.2 (log std -1.6) in the
-    /// normalised action space, i.e. 1 m/s^2 and 0.2 rad/s: CleanRL's std 1 would be
-    /// +-5 m/s^2 of noise, ending most episodes within a second.
+    /// rate 3e-4 annealed; rewards scaled by the return's running std; an initial action
+    /// noise of std 0.1 (log std -2.3) in the normalised action space, i.e. 0.5 m/s^2 and
+    /// 0.1 rad/s: CleanRL's std 1 would be +-5 m/s^2 of noise, ending most episodes within
+    /// a second (docs/rl-adapter.md has the runs behind these choices).
     fn default() -> Self {
         Self {
-            total_steps: 2_000_000,
+            total_steps: 10_000_000,
             num_steps: 64,
             learning_rate: 3e-4,
             anneal_lr: true,
@@ -196,6 +202,7 @@ impl Default for PpoConfig {
             num_minibatches: 4,
             update_epochs: 5,
             norm_adv: true,
+            norm_reward: true,
             clip_coef: 0.2,
             clip_vloss: true,
             ent_coef: 0.0,
@@ -205,7 +212,7 @@ impl Default for PpoConfig {
             adam_eps: 1e-5,
             seed: 1,
             hidden: vec![64, 64],
-            log_std: LogStd::StateIndependent { init: -1.6 },
+            log_std: LogStd::StateIndependent { init: -2.3 },
             device: DeviceChoice::Cpu,
             num_threads: 1,
         }

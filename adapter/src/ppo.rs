@@ -78,6 +78,8 @@ pub struct UpdateStats {
 pub struct UpdateTiming {
     /// Seconds collecting the rollout (env and policy).
     pub rollout_s: f64,
+    /// Of `rollout_s`, seconds inside the env (reset and steps); the rest is the policy.
+    pub env_s: f64,
     /// Seconds of GAE and the optimisation epochs.
     pub optimise_s: f64,
     /// Env steps per second of the rollout alone.
@@ -92,6 +94,7 @@ pub struct Trainer {
     policy: ActorCritic,
     optimizer: Adam,
     normalizer: ObsNormalizer,
+    reward_normalizer: ObsNormalizer,
     update: u64,
     global_step: u64,
     rollout: Option<Rollout>,
@@ -121,6 +124,7 @@ impl Trainer {
             policy,
             optimizer,
             normalizer: ObsNormalizer::new(obs_size),
+            reward_normalizer: ObsNormalizer::new(1),
             update: 0,
             global_step: 0,
             rollout: None,
@@ -243,8 +247,7 @@ impl Trainer {
             mean_return: episodes.mean(episodes.returns),
             mean_length: episodes.mean(episodes.lengths),
             terminated: episodes.terminated,
-            step_reward: rollout.rewards.iter().map(|&r| f64::from(r)).sum::<f64>()
-                / rollout.rewards.len().max(1) as f64,
+            step_reward: episodes.raw_reward / batch as f64,
             step_reward_terms: episodes.step_terms.map(|t| t.map(|v| v / batch as f64)),
             mean_reward_terms: (episodes.count > 0)
                 .then(|| episodes.terms.map(|t| t / episodes.count as f64)),
@@ -258,6 +261,7 @@ impl Trainer {
             epochs: losses.epochs,
             timing: UpdateTiming {
                 rollout_s,
+                env_s: episodes.env_s,
                 optimise_s: total_s - rollout_s,
                 rollout_steps_per_s: batch as f64 / rollout_s,
                 steps_per_s: batch as f64 / total_s,
@@ -280,10 +284,13 @@ impl Trainer {
         let (n, o, a) = (buf.num_envs, buf.obs_size, buf.action_size);
         let device = self.policy.device();
         let row = n * o;
+        let mut episodes = EpisodeTotals::default();
+        buf.discounted.fill(0.0);
+        let clock = Instant::now();
         let view = env.reset(rng.next_u64())?;
+        episodes.env_s += clock.elapsed().as_secs_f64();
         check_view(&view, n, o)?;
         self.observe(view.obs, &mut buf.obs[..row])?;
-        let mut episodes = EpisodeTotals::default();
         for t in 0..buf.steps {
             let obs = to_tensor(&buf.obs[t * row..(t + 1) * row], [n, o], device)?;
             for x in &mut buf.noise {
@@ -299,10 +306,16 @@ impl Trainer {
                 *clipped = x.clamp(-1.0, 1.0);
             }
 
+            let clock = Instant::now();
             let view = env.step(&buf.env_actions)?;
+            episodes.env_s += clock.elapsed().as_secs_f64();
             check_view(&view, n, o)?;
             check_finite("reward", view.reward, 1)?;
+            episodes.raw_reward += view.reward.iter().map(|&r| f64::from(r)).sum::<f64>();
             buf.rewards[t * n..(t + 1) * n].copy_from_slice(view.reward);
+            if self.config.norm_reward {
+                self.scale_rewards(buf, t, view.terminated, view.truncated);
+            }
             let ends = &mut buf.ends[t * n..(t + 1) * n];
             buf.truncated.clear();
             for (i, end) in ends.iter_mut().enumerate() {
@@ -352,6 +365,33 @@ impl Trainer {
             .value(&to_tensor(last, [n, o], device)?)?
             .f_copy_data(&mut buf.next_values, n)?;
         Ok(episodes)
+    }
+
+    /// Scales step `t`'s rewards by the running standard deviation of the discounted
+    /// return (updated with this step's returns first), clipped to +-10.
+    fn scale_rewards(
+        &mut self,
+        buf: &mut Rollout,
+        t: usize,
+        terminated: &[bool],
+        truncated: &[bool],
+    ) {
+        let n = buf.num_envs;
+        let gamma = self.config.gamma;
+        for i in 0..n {
+            buf.discounted[i] = buf.discounted[i] * gamma + f64::from(buf.rewards[t * n + i]);
+            buf.discounted_f32[i] = buf.discounted[i] as f32;
+        }
+        self.reward_normalizer.update(&buf.discounted_f32);
+        let scale = (self.reward_normalizer.var()[0] + crate::normalizer::EPSILON).sqrt();
+        let clip = crate::normalizer::CLIP;
+        for i in 0..n {
+            let r = &mut buf.rewards[t * n + i];
+            *r = (f64::from(*r) / scale).clamp(-clip, clip) as f32;
+            if terminated[i] || truncated[i] {
+                buf.discounted[i] = 0.0;
+            }
+        }
     }
 
     /// Updates the normaliser with raw observations and writes them normalised to `out`.
@@ -479,6 +519,10 @@ impl Trainer {
             observation_layout: observation_layout.to_string(),
             config: self.config.clone(),
             normalizer: self.normalizer.clone(),
+            reward_normalizer: self
+                .config
+                .norm_reward
+                .then(|| self.reward_normalizer.clone()),
             updates_done: self.update,
             global_step: self.global_step,
             adam_step: self.optimizer.step_count(),
@@ -515,6 +559,9 @@ impl Trainer {
             policy,
             optimizer,
             normalizer: header.normalizer,
+            reward_normalizer: header
+                .reward_normalizer
+                .unwrap_or_else(|| ObsNormalizer::new(1)),
             update: header.updates_done,
             global_step: header.global_step,
             rollout: None,
@@ -545,6 +592,10 @@ struct Rollout {
     env_actions: Vec<f32>,
     /// The envs truncated at a step, their normalised final observations and values.
     truncated: Vec<usize>,
+    /// Each env's discounted return so far (reward scaling; reset with the env).
+    discounted: Vec<f64>,
+    /// The same as f32, the normaliser's input.
+    discounted_f32: Vec<f32>,
     final_obs: Vec<f32>,
     final_values: Vec<f32>,
     /// Sample indices, permuted each epoch (from the identity at each update).
@@ -571,6 +622,8 @@ impl Rollout {
             noise: vec![0.0; num_envs * action_size],
             env_actions: vec![0.0; num_envs * action_size],
             truncated: Vec::with_capacity(num_envs),
+            discounted: vec![0.0; num_envs],
+            discounted_f32: vec![0.0; num_envs],
             final_obs: vec![0.0; num_envs * obs_size],
             final_values: vec![0.0; num_envs],
             indices: vec![0; len],
@@ -586,6 +639,10 @@ struct EpisodeTotals {
     lengths: f64,
     terms: [f64; REWARD_TERMS],
     terminated: usize,
+    /// Sum of the raw (unscaled) rewards of every step.
+    raw_reward: f64,
+    /// Seconds spent in the env.
+    env_s: f64,
     /// Sums of each term over every step of the rollout.
     step_terms: Option<[f64; REWARD_TERMS]>,
 }

@@ -49,6 +49,25 @@ pub enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
+    /// The whole PPO loop (rollout + update) of `train-adapter`'s default preset on
+    /// synth-test14-random: env-steps per second and where the time goes.
+    Train {
+        /// Suite file (default: data/suites/synth-test14-random-seed0-n20.bin, generated if missing).
+        #[arg(long)]
+        suite: Option<std::path::PathBuf>,
+        /// Envs.
+        #[arg(long, default_value_t = 128)]
+        num_envs: usize,
+        /// Timed updates (after one warm-up update).
+        #[arg(long, default_value_t = 10)]
+        updates: usize,
+        /// libtorch threads.
+        #[arg(long, default_value_t = 1)]
+        torch_threads: usize,
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
+    },
     /// Generate synth-test14-random (280 scenarios), save it, load it back.
     Generate {
         /// Suite seed.
@@ -67,6 +86,13 @@ pub enum BenchCommand {
 pub fn bench(cmd: BenchCommand) -> Result<ExitCode> {
     match cmd {
         BenchCommand::Generate { seed, repeat, json } => bench_generate(seed, repeat, json),
+        BenchCommand::Train {
+            suite,
+            num_envs,
+            updates,
+            torch_threads,
+            json,
+        } => bench_train(suite, num_envs, updates, torch_threads, json),
         BenchCommand::Env {
             suite,
             num_envs,
@@ -321,6 +347,78 @@ fn bench_env(
                 f.steps as f64 / f.seconds,
                 f.allocations_per_step,
                 f.episodes
+            );
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn bench_train(
+    suite: Option<std::path::PathBuf>,
+    num_envs: usize,
+    updates: usize,
+    torch_threads: usize,
+    json: bool,
+) -> Result<ExitCode> {
+    let scenarios: std::sync::Arc<[Scenario]> = bench_suite(suite)?.into();
+    let env_config = crate::train::training_env("kinematic", false);
+    let mut env = VecEnv::new(
+        scenarios,
+        EnvPlanner::log_replay(),
+        num_envs,
+        env_config.clone(),
+    )?;
+    let ppo = gapsim_adapter::PpoConfig {
+        num_threads: torch_threads,
+        ..gapsim_adapter::PpoConfig::default()
+    };
+    let batch = num_envs * ppo.num_steps;
+    let mut trainer = gapsim_adapter::Trainer::new(
+        ppo.clone(),
+        gapsim_env::rl::observation_size(&env_config.observation),
+        2,
+    )?;
+    trainer.update(&mut env)?;
+    let (mut env_s, mut rollout_s, mut optimise_s) = (0.0, 0.0, 0.0);
+    for _ in 0..updates.max(1) {
+        let t = trainer.update(&mut env)?.timing;
+        env_s += t.env_s;
+        rollout_s += t.rollout_s;
+        optimise_s += t.optimise_s;
+    }
+    let steps = (batch * updates.max(1)) as f64;
+    let total = rollout_s + optimise_s;
+    let policy_s = rollout_s - env_s;
+    if json {
+        println!(
+            "{{\"bench\": \"train\", \"num_envs\": {num_envs}, \"batch\": {batch}, \"updates\": {}, \"hidden\": {:?}, \"minibatches\": {}, \"epochs\": {}, \"rayon_threads\": {}, \"torch_threads\": {torch_threads}, \"steps_per_second\": {:.0}, \"env_s\": {env_s:.3}, \"policy_s\": {policy_s:.3}, \"optimise_s\": {optimise_s:.3}}}",
+            updates.max(1),
+            ppo.hidden,
+            ppo.num_minibatches,
+            ppo.update_epochs,
+            rayon::current_num_threads(),
+            steps / total
+        );
+    } else {
+        println!(
+            "PPO (default preset: {:?} tanh MLPs, {} minibatches x {} epochs), {num_envs} envs x {} steps = {batch} steps per update, {} updates; rayon {} threads, torch {torch_threads}:",
+            ppo.hidden,
+            ppo.num_minibatches,
+            ppo.update_epochs,
+            ppo.num_steps,
+            updates.max(1),
+            rayon::current_num_threads()
+        );
+        println!("  {:.0} env-steps/s of the whole loop", steps / total);
+        for (name, t) in [
+            ("env (step, observation, reward, resets)", env_s),
+            ("policy in the rollout (sampling, values)", policy_s),
+            ("update (GAE, minibatch epochs, Adam)", optimise_s),
+        ] {
+            println!(
+                "  {name:<44} {:5.1} % ({:.1} us per env-step)",
+                100.0 * t / total,
+                1e6 * t / steps
             );
         }
     }

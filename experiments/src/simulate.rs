@@ -283,8 +283,14 @@ pub fn load_scenarios(
         };
         return Ok((spec.to_owned(), scenarios));
     }
-    let per_type = suite_size(spec, per_type)
-        .with_context(|| format!("--suite '{spec}' is neither a file nor a suite name"))?;
+    // synth-test14-hard is selected from synth-val14 by `gapsim generate`, 20 per type
+    let per_type = if spec == "synth-test14-hard" {
+        20
+    } else {
+        suite_size(spec, per_type).with_context(|| {
+            format!("--suite '{spec}' is neither a file nor a suite name (synth-test14-random, synth-test14-hard, synth-val14, synth-train)")
+        })?
+    };
     let file = suite_path(Path::new("data/suites"), spec, seed, per_type);
     if file.is_file() {
         return Ok((spec.to_owned(), load_suite(&file)?.scenarios));

@@ -8,9 +8,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use gapsim_adapter::tracker::ENV_CONFIG_KEY;
 use gapsim_adapter::{DeviceChoice, PpoConfig, Trainer, UpdateStats};
-use gapsim_env::rl::{
-    observation_layout, AutoresetMode, EnvConfig, Perturbation, VecEnv, REWARD_TERM_NAMES,
-};
+use gapsim_env::rl::{observation_layout, AutoresetMode, EnvConfig, VecEnv, REWARD_TERM_NAMES};
 use gapsim_env::scenario::write_atomic_bytes;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
@@ -91,15 +89,17 @@ struct RunSpec {
 }
 
 /// The training env configuration: same-step autoreset (what PPO needs), random start
-/// iterations and start-state perturbations (to visit every part of a scenario and to
-/// learn recovery), the paper's reward and termination.
-fn training_env(vehicle_model: &str, reactive: bool) -> EnvConfig {
+/// iterations (to visit every part of a scenario in short rollouts), the paper's reward
+/// and termination. No start-state perturbation: starting off the plan makes the tracking
+/// reward, exp(-15 d), nearly zero, and runs with it trained worse (docs/rl-adapter.md);
+/// `--env` can set one.
+pub fn training_env(vehicle_model: &str, reactive: bool) -> EnvConfig {
     EnvConfig {
         vehicle_model: vehicle_model.to_owned(),
         reactive_agents: reactive,
         autoreset: AutoresetMode::SameStep,
         random_start: true,
-        perturbation: Some(Perturbation::default()),
+        perturbation: None,
         ..EnvConfig::default()
     }
 }

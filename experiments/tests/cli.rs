@@ -376,3 +376,168 @@ fn simulate_scores_a_scenario_and_writes_its_tables() {
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("neither a file nor a suite name"));
 }
+
+/// Imports the WOMD fixture into `d` and returns the scenario file.
+fn womd_scenario(d: &Path) -> PathBuf {
+    let out = gapsim()
+        .args(["import-womd", womd_fixture().to_str().unwrap(), "--out"])
+        .arg(d)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    d.join("womd_1c365f15b70ebdbf.json")
+}
+
+/// `train-adapter` on one scenario with a tiny network: 6 updates of 4 envs x 64 steps.
+fn train(d: &Path, scenario: &Path, out: &str, extra: &[&str]) -> std::process::Output {
+    let ppo = write(
+        d,
+        "ppo.json",
+        r#"{"num_steps": 64, "num_minibatches": 2, "update_epochs": 2, "hidden": [16, 16]}"#,
+    );
+    gapsim()
+        .arg("train-adapter")
+        .arg("--suite")
+        .arg(scenario)
+        .args([
+            "--steps",
+            "1536",
+            "--num-envs",
+            "4",
+            "--checkpoint-every",
+            "4",
+            "--ppo",
+        ])
+        .arg(&ppo)
+        .arg("--out")
+        .arg(d.join(out))
+        .args(extra)
+        .output()
+        .unwrap()
+}
+
+/// The log without its wall-clock columns (the only ones that differ between runs).
+fn log_without_timings(path: &Path) -> Vec<String> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    let keep: Vec<usize> = (0..header.len())
+        .filter(|&i| !matches!(header[i], "rollout_s" | "optimise_s" | "steps_per_s"))
+        .collect();
+    text.lines()
+        .map(|l| {
+            let cells: Vec<&str> = l.split(',').collect();
+            keep.iter().map(|&i| cells[i]).collect::<Vec<_>>().join(",")
+        })
+        .collect()
+}
+
+#[test]
+fn train_adapter_resumes_to_the_uninterrupted_run_and_drives_as_a_tracker() {
+    let d = scratch_dir("train");
+    let scenario = womd_scenario(&d);
+    let straight = train(&d, &scenario, "straight", &[]);
+    assert!(
+        straight.status.success(),
+        "{}",
+        String::from_utf8_lossy(&straight.stderr)
+    );
+    let first = train(&d, &scenario, "resumed", &["--stop-after", "2"]);
+    assert!(
+        first.status.success(),
+        "{}",
+        String::from_utf8_lossy(&first.stderr)
+    );
+    assert!(String::from_utf8_lossy(&first.stdout).contains("resume with --resume"));
+    // the same --out without --resume is refused; with other arguments too
+    let again = train(&d, &scenario, "resumed", &[]);
+    assert!(!again.status.success());
+    assert!(String::from_utf8_lossy(&again.stderr).contains("pass --resume"));
+    let other = train(&d, &scenario, "resumed", &["--resume", "--seed", "9"]);
+    assert!(!other.status.success());
+    assert!(String::from_utf8_lossy(&other.stderr).contains("the arguments differ"));
+    let rest = train(&d, &scenario, "resumed", &["--resume"]);
+    assert!(
+        rest.status.success(),
+        "{}",
+        String::from_utf8_lossy(&rest.stderr)
+    );
+
+    let (a, b) = (d.join("straight"), d.join("resumed"));
+    assert_eq!(
+        std::fs::read(a.join("checkpoint.safetensors")).unwrap(),
+        std::fs::read(b.join("checkpoint.safetensors")).unwrap(),
+        "resumed checkpoint differs from the uninterrupted one"
+    );
+    let log = log_without_timings(&a.join("log.csv"));
+    assert_eq!(log.len(), 7, "header + 6 updates");
+    assert_eq!(log, log_without_timings(&b.join("log.csv")));
+    assert!(a.join("learning_curve.png").is_file());
+
+    // the checkpoint drives simulate and the imitation-gap table
+    let ckpt = a.join("checkpoint.safetensors");
+    let sim = gapsim()
+        .arg("simulate")
+        .arg("--suite")
+        .arg(&scenario)
+        .arg("--tracker")
+        .arg(format!("rl:{}", ckpt.display()))
+        .output()
+        .unwrap();
+    assert!(
+        sim.status.success(),
+        "{}",
+        String::from_utf8_lossy(&sim.stderr)
+    );
+    assert!(String::from_utf8_lossy(&sim.stdout).contains("tracker rl-adapter"));
+    let gap = gapsim()
+        .arg("imitation-gap")
+        .arg("--suites")
+        .arg(&scenario)
+        .arg("--adapter")
+        .arg(&ckpt)
+        .arg("--no-dynamic")
+        .arg("--out")
+        .arg(d.join("gap"))
+        .output()
+        .unwrap();
+    assert!(
+        gap.status.success(),
+        "{}",
+        String::from_utf8_lossy(&gap.stderr)
+    );
+    let csv = std::fs::read_to_string(d.join("gap/imitation_gap.csv")).unwrap();
+    assert!(
+        csv.starts_with(
+            "suite,agents,vehicle_model,tracker,score,failed,no_ego_at_fault_collisions,"
+        ),
+        "{csv}"
+    );
+    // perfect, lqr, ilqr, rl-adapter x (log, idm agents)
+    assert_eq!(csv.lines().count(), 1 + 8, "{csv}");
+    assert!(d.join("gap/imitation_gap.png").is_file());
+
+    // bad checkpoints: missing, corrupt
+    for (path, message) in [
+        (d.join("missing.safetensors"), "missing.safetensors"),
+        (
+            write(&d, "corrupt.safetensors", "not a checkpoint"),
+            "not a valid safetensors file",
+        ),
+    ] {
+        let bad = gapsim()
+            .arg("simulate")
+            .arg("--suite")
+            .arg(&scenario)
+            .arg("--tracker")
+            .arg(format!("rl:{}", path.display()))
+            .output()
+            .unwrap();
+        assert!(!bad.status.success());
+        let err = String::from_utf8_lossy(&bad.stderr);
+        assert!(err.contains(message) && !err.contains("panicked"), "{err}");
+    }
+}

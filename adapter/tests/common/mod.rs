@@ -16,6 +16,8 @@ pub fn toy_config(total_steps: u64) -> PpoConfig {
         seed: 11,
         // the toy task's actions span [-1, 1]: start with std 1
         log_std: LogStd::StateIndependent { init: 0.0 },
+        // the toy's rewards are already of order 1
+        norm_reward: false,
         ..PpoConfig::default()
     }
 }
