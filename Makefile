@@ -1,5 +1,5 @@
 # gapsim: the two commands of the README.
-#   make demo   the main job (today: nuPlan tracker conformance through all controllers)
+#   make demo   the main job: conformance, suites, closed loop, the RL adapter and the imitation gap
 #   make test   every test, after formatting and lint checks
 # Both bootstrap the project's Python environment (.venv/, pinned in requirements.txt)
 # and point tch/torch-sys at the libtorch that the torch wheel carries.
@@ -32,12 +32,13 @@ build: venv
 
 DEMO_OUT := $(CURDIR)/out/demo
 SUITE := $(CURDIR)/data/suites/synth-test14-random-seed0-n20.bin
+ADAPTER := $(DEMO_OUT)/adapter
 
 demo: build
-	@echo "== gapsim demo 1/4: nuPlan tracker conformance ($(SHARED)/conformance) =="
+	@echo "== gapsim demo 1/6: nuPlan tracker conformance ($(SHARED)/conformance) =="
 	$(GAPSIM) conformance $(SHARED)/conformance
 	@bash scripts/demo-summary.sh $(GAPSIM) $(SHARED)/conformance
-	@echo "== gapsim demo 2/4: the synth-test14-random suite (cached in data/suites) =="
+	@echo "== gapsim demo 2/6: the synth-test14-random suite (cached in data/suites) =="
 	$(GAPSIM) generate --suite synth-test14-random --out $(CURDIR)/data/suites
 	$(GAPSIM) scenario stats $(SUITE)
 	@mkdir -p $(DEMO_OUT)
@@ -46,14 +47,22 @@ demo: build
 	  stopping_with_lead following_lane_with_lead near_multiple_vehicles traversing_pickup_dropoff \
 	  behind_long_vehicle waiting_for_pedestrian_to_cross stationary_in_traffic; do \
 	  $(GAPSIM) render $(SUITE) --type $$t --t 3.0 --size 500 --scale 6 --out $(DEMO_OUT)/$$t.png; done
-	@echo "== gapsim demo 3/4: a real Waymo Open Motion scenario =="
+	@echo "== gapsim demo 3/6: a real Waymo Open Motion scenario =="
 	$(GAPSIM) import-womd $(SHARED)/womd_dev/test.json --out $(DEMO_OUT)
 	$(GAPSIM) scenario info $(DEMO_OUT)/womd_1c365f15b70ebdbf.json
 	$(GAPSIM) render $(DEMO_OUT)/womd_1c365f15b70ebdbf.json --out $(DEMO_OUT)/womd.png
-	@echo "== gapsim demo 4/4: the imitation gap, log replay + perfect tracking vs LQR (NR-CLS) =="
+	@echo "== gapsim demo 4/6: the imitation gap, log replay + perfect tracking vs LQR (NR-CLS) =="
 	$(GAPSIM) simulate --suite $(SUITE) --tracker perfect --out $(DEMO_OUT)/nr-cls-perfect
 	$(GAPSIM) simulate --suite $(SUITE) --tracker lqr --out $(DEMO_OUT)/nr-cls-lqr
-	@echo "pictures and score tables in $(DEMO_OUT)"
+	@echo "== gapsim demo 5/6: train the RL adapter (PPO, 10M env steps; resumes if interrupted) =="
+	$(GAPSIM) generate --suite synth-test14-hard --out $(CURDIR)/data/suites
+	@if [ -f $(ADAPTER)/checkpoint.safetensors ]; then \
+	  $(GAPSIM) train-adapter --out $(ADAPTER) --resume; \
+	else $(GAPSIM) train-adapter --out $(ADAPTER); fi
+	@echo "== gapsim demo 6/6: the imitation-gap table (log replay + perfect / LQR / iLQR / RL adapter) =="
+	$(GAPSIM) imitation-gap --suites synth-test14-random,synth-test14-hard \
+	  --adapter $(ADAPTER)/checkpoint.safetensors --no-dynamic --out $(DEMO_OUT)/imitation-gap
+	@echo "pictures, score tables, the adapter's learning curve and the imitation-gap chart in $(DEMO_OUT)"
 
 lint:
 	cargo fmt --all -- --check
@@ -64,8 +73,10 @@ test: venv lint
 	awk '/^test result:/ {p += $$4; f += $$6} END {printf "tests: %d passed, %d failed\n", p, f}' $$log; \
 	rm -f $$log
 
-bench:
+bench: build
 	cargo bench -p gapsim-env --bench trackers --bench map --bench planners
+	$(GAPSIM) bench env
+	$(GAPSIM) bench train
 
 clean-venv:
 	rm -rf $(VENV)

@@ -67,10 +67,18 @@ pub fn line_chart(
             .y_label_area_size(60)
             .build_cartesian_2d(x0..x1.max(x0 + 1e-9), (y0 - pad)..(y1 + pad))
             .map_err(|e| anyhow!("chart {}: {e}", path.display()))?;
+        let big = x1.abs().max(x0.abs()) >= 1e5;
         chart
             .configure_mesh()
             .x_desc(x_label)
             .y_desc(y_label)
+            .x_label_formatter(&|x| {
+                if big {
+                    format!("{:.1}M", x / 1e6)
+                } else {
+                    format!("{x}")
+                }
+            })
             .label_style((FAMILY, 14))
             .draw()
             .map_err(|e| anyhow!("chart {}: {e}", path.display()))?;
@@ -87,6 +95,7 @@ pub fn line_chart(
         if lines.len() > 1 {
             chart
                 .configure_series_labels()
+                .position(SeriesLabelPosition::LowerRight)
                 .background_style(WHITE.mix(0.8))
                 .border_style(BLACK)
                 .label_font((FAMILY, 14))

@@ -2,7 +2,7 @@
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
-use gapsim_env::dynamics::{ActuatorConfig, VehicleModel};
+use gapsim_env::dynamics::VehicleModel;
 use gapsim_env::planner::LogReplay;
 use gapsim_env::render::{
     render_frame, render_gif, render_simulation_frame, render_simulation_gif, RenderOptions,
@@ -10,7 +10,6 @@ use gapsim_env::render::{
 use gapsim_env::scenario::womd::import_womd;
 use gapsim_env::scenario::{load_scenario, load_suite, save_scenario_json, Scenario, ScenarioType};
 use gapsim_env::sim::{simulate, SimMode};
-use gapsim_env::tracker::ControllerKind;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -71,7 +70,7 @@ pub struct RenderArgs {
     #[arg(long, default_value_t = 8.0)]
     scale: f64,
     /// Simulate the scenario first (log-replay planner with this tracker: perfect, lqr,
-    /// ilqr) and draw the run: simulated ego, logged expert, plan, simulated agents.
+    /// ilqr, rl:PATH) and draw the run: simulated ego, logged expert, plan, simulated agents.
     #[arg(long)]
     tracker: Option<String>,
     /// Agents of the simulated run: log or idm.
@@ -320,9 +319,7 @@ pub fn render(args: RenderArgs) -> Result<ExitCode> {
         .clone()
         .unwrap_or_else(|| args.scenario.with_extension(ext));
     if let Some(tracker) = &args.tracker {
-        let kind = ControllerKind::from_name(tracker).with_context(|| {
-            format!("unknown --tracker '{tracker}': expected perfect, lqr or ilqr")
-        })?;
+        let tracker = crate::simulate::TrackerSpec::parse(tracker)?;
         let model = VehicleModel::from_name(&args.vehicle_model).with_context(|| {
             format!(
                 "unknown --vehicle-model '{}': expected kinematic or dynamic",
@@ -334,7 +331,7 @@ pub fn render(args: RenderArgs) -> Result<ExitCode> {
             "idm" => SimMode::ClosedLoopReactive,
             other => bail!("unknown --agents '{other}': expected log or idm"),
         };
-        let mut controller = kind.build(model, ActuatorConfig::default())?;
+        let mut controller = tracker.build(&model)?;
         let h = simulate(&s, &mut LogReplay, controller.as_mut(), mode)
             .with_context(|| format!("simulating {}", s.name))?;
         if args.gif {
