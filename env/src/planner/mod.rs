@@ -106,7 +106,15 @@ impl Planner for LogReplay {
         } else {
             log.partition_point(|s| s.time_us < now)
         };
-        let hi = lo + log[lo..].partition_point(|s| s.time_us <= end);
+        // the first state after the horizon: walk from where a uniform log puts it
+        let steps = (LOG_REPLAY_HORIZON_US / input.scenario.dt_us.max(1)) as usize;
+        let mut hi = (lo + steps + 1).min(log.len());
+        while hi > lo && log[hi - 1].time_us > end {
+            hi -= 1;
+        }
+        while hi < log.len() && log[hi].time_us <= end {
+            hi += 1;
+        }
         out.assign(&log[lo..hi])
             .map_err(|source| PlanError::Trajectory {
                 planner: self.name().to_owned(),
