@@ -19,7 +19,7 @@ ORIG_LD_LIBRARY_PATH := $(LD_LIBRARY_PATH)
 export LD_LIBRARY_PATH = $(TORCH_LIB)$(if $(ORIG_LD_LIBRARY_PATH),:$(ORIG_LD_LIBRARY_PATH))
 export GAPSIM_SHARED := $(SHARED)
 
-.PHONY: all venv build demo test lint bench clean-venv
+.PHONY: all venv build demo test python-test lint bench clean-venv
 
 all: build
 
@@ -69,9 +69,17 @@ lint:
 	cargo clippy --workspace --all-targets --locked -- -D warnings
 
 test: venv lint
-	@log=$$(mktemp); cargo test --workspace --locked 2>&1 | tee $$log; \
-	awk '/^test result:/ {p += $$4; f += $$6} END {printf "tests: %d passed, %d failed\n", p, f}' $$log; \
-	rm -f $$log
+	@log=$$(mktemp); trap 'rm -f $$log' EXIT; \
+	cargo test --workspace --locked 2>&1 | tee $$log; \
+	$(MAKE) --no-print-directory python-test 2>&1 | tee -a $$log; \
+	awk '/^test result:/ {p += $$4; f += $$6} \
+	  / in [0-9.]+s/ && /passed|failed/ {for (i = 2; i <= NF; i++) { if ($$i ~ /^passed/) p += $$(i-1); if ($$i ~ /^failed/) f += $$(i-1) }} \
+	  END {printf "tests: %d passed, %d failed (Rust and Python)\n", p, f}' $$log
+
+# The Python bindings (python_bindings/): built into .venv, then their pytest suite.
+python-test: venv
+	VIRTUAL_ENV=$(VENV) maturin develop --release --locked -m python_bindings/Cargo.toml
+	$(VENV)/bin/python -m pytest -q python_bindings/tests
 
 bench: build
 	cargo bench -p gapsim-env --bench trackers --bench map --bench planners
