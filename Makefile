@@ -12,7 +12,9 @@ SHARED ?= $(abspath $(CURDIR)/../shared)
 GAPSIM := $(CURDIR)/target/release/gapsim
 
 # libtorch from the venv's torch wheel (used by the tch crates; harmless for the others).
-TORCH_LIB = $(firstword $(wildcard $(VENV)/lib/python3*/site-packages/torch/lib))
+# (a shell lookup, not $(wildcard): make caches directory listings, and the venv may be
+# created by this very run)
+TORCH_LIB = $(shell ls -d $(VENV)/lib/python3*/site-packages/torch/lib 2>/dev/null | head -n 1)
 export LIBTORCH_USE_PYTORCH := 1
 export PATH := $(VENV)/bin:$(PATH)
 ORIG_LD_LIBRARY_PATH := $(LD_LIBRARY_PATH)
