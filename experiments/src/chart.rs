@@ -66,7 +66,7 @@ pub fn line_chart(
             .x_label_area_size(40)
             .y_label_area_size(60)
             .build_cartesian_2d(x0..x1.max(x0 + 1e-9), (y0 - pad)..(y1 + pad))
-            .map_err(|e| anyhow!("chart {}: {e}", path.display()))?;
+            .map_err(drawing(path))?;
         let big = x1.abs().max(x0.abs()) >= 1e5;
         chart
             .configure_mesh()
@@ -81,12 +81,12 @@ pub fn line_chart(
             })
             .label_style((FAMILY, 14))
             .draw()
-            .map_err(|e| anyhow!("chart {}: {e}", path.display()))?;
+            .map_err(drawing(path))?;
         for (i, l) in lines.iter().enumerate() {
             let c = PALETTE[i % PALETTE.len()];
             chart
                 .draw_series(LineSeries::new(l.points.iter().copied(), c.stroke_width(2)))
-                .map_err(|e| anyhow!("chart {}: {e}", path.display()))?
+                .map_err(drawing(path))?
                 .label(l.label.clone())
                 .legend(move |(x, y)| {
                     PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2))
@@ -100,10 +100,9 @@ pub fn line_chart(
                 .border_style(BLACK)
                 .label_font((FAMILY, 14))
                 .draw()
-                .map_err(|e| anyhow!("chart {}: {e}", path.display()))?;
+                .map_err(drawing(path))?;
         }
-        root.present()
-            .map_err(|e| anyhow!("chart {}: {e}", path.display()))?;
+        root.present().map_err(drawing(path))?;
     }
     save_rgb(path, &rgb, w, h)
 }
@@ -131,7 +130,7 @@ pub fn bar_chart(
             .x_label_area_size(40)
             .y_label_area_size(60)
             .build_cartesian_2d(0.0..n as f64, y_range.0..y_range.1)
-            .map_err(|e| anyhow!("chart {}: {e}", path.display()))?;
+            .map_err(drawing(path))?;
         let labels = groups.to_vec();
         chart
             .configure_mesh()
@@ -148,7 +147,7 @@ pub fn bar_chart(
             .y_desc(y_label)
             .label_style((FAMILY, 14))
             .draw()
-            .map_err(|e| anyhow!("chart {}: {e}", path.display()))?;
+            .map_err(drawing(path))?;
         let width = 0.8 / k as f64;
         for (j, (name, values)) in series.iter().enumerate() {
             let c = PALETTE[j % PALETTE.len()];
@@ -162,7 +161,7 @@ pub fn bar_chart(
                 });
             chart
                 .draw_series(bars)
-                .map_err(|e| anyhow!("chart {}: {e}", path.display()))?
+                .map_err(drawing(path))?
                 .label(name.clone())
                 .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], c.filled()));
             let texts = values
@@ -177,9 +176,7 @@ pub fn bar_chart(
                         (FAMILY, 12),
                     )
                 });
-            chart
-                .draw_series(texts)
-                .map_err(|e| anyhow!("chart {}: {e}", path.display()))?;
+            chart.draw_series(texts).map_err(drawing(path))?;
         }
         chart
             .configure_series_labels()
@@ -188,11 +185,15 @@ pub fn bar_chart(
             .border_style(BLACK)
             .label_font((FAMILY, 14))
             .draw()
-            .map_err(|e| anyhow!("chart {}: {e}", path.display()))?;
-        root.present()
-            .map_err(|e| anyhow!("chart {}: {e}", path.display()))?;
+            .map_err(drawing(path))?;
+        root.present().map_err(drawing(path))?;
     }
     save_rgb(path, &rgb, w, h)
+}
+
+/// Turns a plotters drawing error into one that names the chart's file.
+fn drawing<E: std::fmt::Display>(path: &Path) -> impl Fn(E) -> anyhow::Error + '_ {
+    move |e| anyhow!("chart {}: {e}", path.display())
 }
 
 /// Encodes an RGB buffer as PNG, written atomically.

@@ -70,7 +70,9 @@ class Sb3TrackingVecEnv(VecEnv):
         setattr(self.env, attr_name, value)
 
     def env_method(self, method_name, *args, indices=None, **kwargs):
-        raise NotImplementedError("the Rust vector env has no per-env methods")
+        # one Rust vector env serves every index: call the method once, as get_attr reads once
+        result = getattr(self.env, method_name)(*args, **kwargs)
+        return [result] * len(self._get_indices(indices))
 
     def env_is_wrapped(self, wrapper_class, indices=None):
         return [False] * len(self._get_indices(indices))
