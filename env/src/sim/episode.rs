@@ -172,7 +172,7 @@ impl Episode {
     }
 
     /// Time of the current iteration from iteration 0 [s].
-    fn time_s(&self, scenario: &Scenario) -> f64 {
+    pub(super) fn time_s(&self, scenario: &Scenario) -> f64 {
         us_to_s(scenario.ego[self.frame()].time_us - scenario.ego[self.first].time_us)
     }
 

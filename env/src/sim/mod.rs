@@ -11,7 +11,7 @@ mod runner;
 
 pub use episode::Episode;
 pub use history::{AgentInfo, SimulationHistory};
-pub use runner::run_batch;
+pub use runner::{run_batch, run_batch_lockstep};
 
 use crate::planner::{PlanError, Planner};
 use crate::scenario::Scenario;
