@@ -32,6 +32,8 @@ pub struct PlanTfConfig {
     /// Probability with which each of state tokens 3.. is masked in training (SDE).
     pub state_dropout: f64,
     /// Feed the ego's history to the history encoder too (the paper's "with ego history").
+    /// In this port the ego state encoding is then added to the ego's history encoding
+    /// (planTF drops the state encoder in that case); see `model::agent::AgentEncoder`.
     pub use_ego_history: bool,
     /// Encode the ego state with the state attention dropout encoder (SDE); otherwise an
     /// MLP of the state vector (no state dropout).

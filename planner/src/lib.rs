@@ -12,8 +12,11 @@
 
 pub mod batch;
 pub mod config;
+pub mod conformance;
 pub mod error;
+pub mod model;
 
 pub use batch::{Batch, Targets};
 pub use config::PlanTfConfig;
 pub use error::PlannerError;
+pub use model::{ModelOutput, PlanTf};
