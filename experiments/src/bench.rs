@@ -68,6 +68,29 @@ pub enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
+    /// PlanTF planning: latency per step for one scenario (feature building + inference)
+    /// and throughput batched over many scenarios, on the CPU.
+    Planner {
+        /// PlanTF weights (default: a fresh network of the paper's size; the timing does
+        /// not depend on the weights).
+        #[arg(long)]
+        weights: Option<std::path::PathBuf>,
+        /// Suite file (default: data/suites/synth-test14-random-seed0-n20.bin, generated if missing).
+        #[arg(long)]
+        suite: Option<std::path::PathBuf>,
+        /// Scenarios planned together in the batched measurement.
+        #[arg(long, default_value_t = 64)]
+        batch: usize,
+        /// Planning steps timed (after one warm-up step).
+        #[arg(long, default_value_t = 50)]
+        steps: usize,
+        /// libtorch threads (default: libtorch's choice, one per core).
+        #[arg(long)]
+        torch_threads: Option<i32>,
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
+    },
     /// Generate synth-test14-random (280 scenarios), save it, load it back.
     Generate {
         /// Suite seed.
@@ -105,6 +128,21 @@ pub fn bench(cmd: BenchCommand) -> Result<ExitCode> {
             repeat,
             json,
         } => bench_simulate(suite, repeat, json),
+        BenchCommand::Planner {
+            weights,
+            suite,
+            batch,
+            steps,
+            torch_threads,
+            json,
+        } => crate::bench_planner::bench_planner(
+            bench_suite(suite)?,
+            weights,
+            batch,
+            steps,
+            torch_threads,
+            json,
+        ),
     }
 }
 

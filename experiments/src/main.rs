@@ -2,13 +2,16 @@
 
 mod alloc_count;
 mod bench;
+mod bench_planner;
 mod chart;
 mod generate;
+mod plantf;
 mod scenarios;
 mod simulate;
 mod study;
 mod track;
 mod train;
+mod train_planner;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -43,6 +46,10 @@ enum Command {
     ImitationGap(study::GapArgs),
     /// Train the RL adapter (PPO) behind a frozen planner; resumable.
     TrainAdapter(train::TrainArgs),
+    /// Train PlanTF by imitation of a suite's expert logs; resumable.
+    TrainPlanner(train_planner::TrainPlannerArgs),
+    /// Check gapsim's PlanTF network against the original network's golden outputs.
+    PlantfConformance(plantf::ConformanceArgs),
     /// Inspect scenario files.
     #[command(subcommand)]
     Scenario(scenarios::ScenarioCommand),
@@ -63,6 +70,8 @@ fn main() -> ExitCode {
         Command::Render(args) => scenarios::render(args),
         Command::TrainAdapter(args) => train::train(args),
         Command::ImitationGap(args) => study::imitation_gap(args),
+        Command::TrainPlanner(args) => train_planner::train_planner(args),
+        Command::PlantfConformance(args) => plantf::conformance(args),
     };
     match result {
         Ok(code) => code,

@@ -7,12 +7,16 @@ use clap::Args;
 use gapsim_adapter::AdapterCheckpoint;
 use gapsim_env::dynamics::{ActuatorConfig, VehicleModel};
 use gapsim_env::metrics::{closed_loop_score, open_loop_score};
-use gapsim_env::planner::{IdmPlanner, LogReplay, PdmClosed, Planner};
+use gapsim_env::planner::{BatchPlanner, IdmPlanner, LogReplay, PdmClosed, Planner};
 use gapsim_env::rl::EnvPlanner;
 use gapsim_env::scenario::generate::{generate_suite, suite_size};
 use gapsim_env::scenario::{load_scenario, load_suite, save_suite, Scenario};
-use gapsim_env::sim::{run_batch, SimMode};
+use gapsim_env::sim::{run_batch, run_batch_lockstep, SimMode, SimulationHistory};
 use gapsim_env::tracker::{Controller, ControllerKind, TwoStageController};
+use gapsim_planner::checkpoint::WeightsFile;
+use gapsim_planner::neural::NeuralPlanner;
+use gapsim_planner::plantf::{plantf_planner, MAX_BATCH};
+use gapsim_planner::torchscript::TorchScriptNetwork;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -28,7 +32,8 @@ pub struct SimulateArgs {
     /// a suite file, or a scenario JSON file.
     #[arg(long)]
     suite: String,
-    /// Planner: log-replay, idm or pdm-closed.
+    /// Planner: log-replay, idm, pdm-closed, plantf:PATH (a PlanTF checkpoint) or
+    /// torchscript:PATH (a TorchScript planner).
     #[arg(long, default_value = "log-replay")]
     planner: String,
     /// Tracker: perfect, lqr, ilqr, or rl:PATH (an RL adapter checkpoint).
@@ -66,7 +71,7 @@ pub struct Row {
 }
 
 /// The planners selectable by name.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone)]
 pub enum PlannerSpec {
     /// nuPlan's log-replay planner.
     LogReplay,
@@ -74,31 +79,74 @@ pub enum PlannerSpec {
     Idm,
     /// PDM-Closed.
     PdmClosed,
+    /// PlanTF from a weights file (`plantf:PATH`: a `gapsim train-planner` checkpoint or a
+    /// converted release).
+    PlanTf(Arc<WeightsFile>),
+    /// A TorchScript planner exported from Python (`torchscript:PATH`).
+    TorchScript(PathBuf),
 }
 
 impl PlannerSpec {
-    /// The planner of that name.
+    /// The names `parse` accepts, for messages.
+    pub const NAMES: &'static str = "log-replay, idm, pdm-closed, plantf:PATH or torchscript:PATH";
+
+    /// The planner of that name (a network's file is read and the network built once here,
+    /// so that a bad file fails before any simulation).
     pub fn parse(name: &str) -> Result<Self> {
+        if let Some(path) = name.strip_prefix("plantf:") {
+            let file = WeightsFile::read(path).with_context(|| format!("--planner {name}"))?;
+            plantf_planner(&file).with_context(|| format!("--planner {name}"))?;
+            return Ok(Self::PlanTf(Arc::new(file)));
+        }
+        if let Some(path) = name.strip_prefix("torchscript:") {
+            TorchScriptNetwork::load(path).with_context(|| format!("--planner {name}"))?;
+            return Ok(Self::TorchScript(PathBuf::from(path)));
+        }
         Ok(match name {
             "log-replay" => Self::LogReplay,
             "idm" => Self::Idm,
             "pdm-closed" => Self::PdmClosed,
-            other => bail!("unknown --planner '{other}': expected log-replay, idm or pdm-closed"),
+            other => bail!("unknown --planner '{other}': expected {}", Self::NAMES),
         })
     }
 
-    /// A fresh planner (one per scenario: IDM and PDM-Closed keep per-scenario state).
-    pub fn make(&self) -> Box<dyn Planner> {
-        match self {
+    /// A planner for one scenario (IDM and PDM-Closed keep per-scenario state; a network
+    /// is built from its file).
+    pub fn make(&self) -> Result<Box<dyn Planner>> {
+        Ok(match self {
             Self::LogReplay => Box::new(LogReplay),
             Self::Idm => Box::new(IdmPlanner::default()),
             Self::PdmClosed => Box::new(PdmClosed::default()),
-        }
+            Self::PlanTf(file) => Box::new(plantf_planner(file)?),
+            Self::TorchScript(path) => Box::new(NeuralPlanner::new(
+                TorchScriptNetwork::load(path)?,
+                MAX_BATCH,
+            )),
+        })
     }
 
-    /// The planner as the RL environment's frozen planner.
-    pub fn env_planner(self) -> EnvPlanner {
-        EnvPlanner::PerEpisode(Arc::new(move |_: &Scenario| self.make()))
+    /// For a network: one planner for a whole batch of scenarios (one forward pass per
+    /// iteration); `None` for the rule-based planners.
+    pub fn batch_planner(&self) -> Result<Option<Box<dyn BatchPlanner>>> {
+        Ok(match self {
+            Self::PlanTf(file) => Some(Box::new(plantf_planner(file)?)),
+            Self::TorchScript(path) => Some(Box::new(NeuralPlanner::new(
+                TorchScriptNetwork::load(path)?,
+                MAX_BATCH,
+            ))),
+            _ => None,
+        })
+    }
+
+    /// The planner as the RL environment's frozen planner (networks plan the batch of envs).
+    pub fn env_planner(self) -> Result<EnvPlanner> {
+        if let Some(batched) = self.batch_planner()? {
+            return Ok(EnvPlanner::Batched(batched));
+        }
+        Ok(EnvPlanner::PerEpisode(Arc::new(move |_: &Scenario| {
+            self.make()
+                .expect("rule-based planners are built without failing")
+        })))
     }
 }
 
@@ -180,7 +228,7 @@ impl SuiteRun {
 /// progress bar labelled `label`, and scores it (CLS, or OLS in open loop).
 pub fn run_suite(
     scenarios: &[Scenario],
-    planner: PlannerSpec,
+    planner: &PlannerSpec,
     tracker: &TrackerSpec,
     model: &VehicleModel,
     mode: SimMode,
@@ -202,35 +250,51 @@ pub fn run_suite(
             .build(model)
             .expect("the tracker was built once above from the same checkpoint bytes")
     };
-    let results = run_batch(
-        scenarios,
-        mode,
-        &|| planner.make(),
-        &make_controller,
-        &|s, h| match mode {
-            SimMode::OpenLoop => {
-                let o = open_loop_score(s, h);
-                (
-                    vec![
-                        ("ade", o.ade),
-                        ("fde", o.fde),
-                        ("ahe", o.ahe),
-                        ("fhe", o.fhe),
-                        ("miss", if o.miss { 1.0 } else { 0.0 }),
-                    ],
-                    o.score,
-                )
-            }
-            SimMode::ClosedLoopNonReactive | SimMode::ClosedLoopReactive => {
-                let c = closed_loop_score(s, h);
-                (
-                    c.metrics().iter().map(|m| (m.name, m.score)).collect(),
-                    c.score,
-                )
-            }
-        },
-        &|done, _| bar.set_position(done as u64),
-    );
+    let evaluate = |s: &Scenario, h: &SimulationHistory| match mode {
+        SimMode::OpenLoop => {
+            let o = open_loop_score(s, h);
+            (
+                vec![
+                    ("ade", o.ade),
+                    ("fde", o.fde),
+                    ("ahe", o.ahe),
+                    ("fhe", o.fhe),
+                    ("miss", if o.miss { 1.0 } else { 0.0 }),
+                ],
+                o.score,
+            )
+        }
+        SimMode::ClosedLoopNonReactive | SimMode::ClosedLoopReactive => {
+            let c = closed_loop_score(s, h);
+            (
+                c.metrics().iter().map(|m| (m.name, m.score)).collect(),
+                c.score,
+            )
+        }
+    };
+    let progress = |done: usize, _: usize| bar.set_position(done as u64);
+    let results = match planner.batch_planner()? {
+        Some(mut batched) => run_batch_lockstep(
+            scenarios,
+            mode,
+            batched.as_mut(),
+            &make_controller,
+            &evaluate,
+            &progress,
+        ),
+        None => {
+            // surface a planner that cannot be built before the batch starts
+            drop(planner.make()?);
+            run_batch(
+                scenarios,
+                mode,
+                &|| planner.make().expect("the planner was built once above"),
+                &make_controller,
+                &evaluate,
+                &progress,
+            )
+        }
+    };
     bar.finish_and_clear();
     let wall_s = start.elapsed().as_secs_f64();
     let rows: Vec<Row> = scenarios
@@ -339,7 +403,7 @@ pub fn simulate(args: SimulateArgs) -> Result<ExitCode> {
     if scenarios.is_empty() {
         bail!("{suite_name}: no scenarios");
     }
-    let run = run_suite(&scenarios, planner, &tracker, &model, mode, "simulating")?;
+    let run = run_suite(&scenarios, &planner, &tracker, &model, mode, "simulating")?;
     let (rows, final_score, wall) = (&run.rows, run.final_score, run.wall_s);
     let mut per_type: BTreeMap<String, (f64, usize)> = BTreeMap::new();
     for r in rows {

@@ -109,7 +109,7 @@ pub fn imitation_gap(args: GapArgs) -> Result<ExitCode> {
                     let label = format!("{suite} {agents} {vehicle_model} {name}");
                     let run = run_suite(
                         &scenarios,
-                        PlannerSpec::LogReplay,
+                        &PlannerSpec::LogReplay,
                         tracker,
                         model,
                         mode,

@@ -29,7 +29,7 @@ pub struct TrainArgs {
     /// Seed of the suite when it is given by name.
     #[arg(long, default_value_t = 1)]
     suite_seed: u64,
-    /// The frozen planner: log-replay, idm or pdm-closed.
+    /// The frozen planner: log-replay, idm, pdm-closed, plantf:PATH or torchscript:PATH.
     #[arg(long, default_value = "log-replay")]
     planner: String,
     /// Vehicle model: kinematic or dynamic.
@@ -343,7 +343,7 @@ pub fn train(args: TrainArgs) -> Result<ExitCode> {
     let scenarios: Arc<[_]> = scenarios.into();
     let mut env = VecEnv::new(
         scenarios.clone(),
-        planner.env_planner(),
+        planner.env_planner()?,
         args.num_envs,
         env_config.clone(),
     )?;

@@ -165,9 +165,10 @@ impl WeightsFile {
         Ok(out)
     }
 
-    /// Copies the network's tensors into `vs` by name. Every variable of `vs` must be in the
-    /// file with its shape; the file may hold AdamW moments and `num_batches_tracked`
-    /// counters beside them, but no other tensor.
+    /// Copies the network's tensors into `vs` by name (buffers included: BatchNorm running
+    /// statistics and `num_batches_tracked`). Every variable of `vs` must be in the file
+    /// with its shape and dtype; the file may hold AdamW moments beside them, but no other
+    /// tensor.
     pub fn load_into(&self, vs: &VarStore) -> Result<(), PlannerError> {
         let bad = |problem: String| PlannerError::File {
             path: self.path.clone(),
@@ -183,23 +184,28 @@ impl WeightsFile {
                     var.size()
                 ))
             })?;
-            if saved.size() != var.size() || saved.kind() != Kind::Float {
+            if saved.size() != var.size() || saved.kind() != var.kind() {
                 return Err(bad(format!(
-                    "tensor `{name}` is {:?} {:?}, the network expects {:?} Float",
+                    "tensor `{name}` is {:?} {:?}, the network expects {:?} {:?}",
                     saved.kind(),
                     saved.size(),
+                    var.kind(),
                     var.size()
                 )));
             }
             tch::no_grad(|| var.f_copy_(&saved.to_device(var.device())))?;
         }
-        let unexpected = tensors.keys().find(|k| {
-            !(k.starts_with(OPTIM_M) || k.starts_with(OPTIM_V) || k.ends_with("num_batches_tracked"))
-        });
+        let unexpected = tensors
+            .keys()
+            .find(|k| !(k.starts_with(OPTIM_M) || k.starts_with(OPTIM_V)));
         if let Some(name) = unexpected {
             return Err(bad(format!(
                 "unexpected tensor `{name}` (the configuration {} does not have it)",
-                if self.gapsim { "in the file's header" } else { "of the released PlanTF" }
+                if self.gapsim {
+                    "in the file's header"
+                } else {
+                    "of the released PlanTF"
+                }
             )));
         }
         Ok(())
@@ -226,8 +232,9 @@ impl WeightsFile {
         let json = serde_json::to_string(header)
             .map_err(|e| bad(format!("cannot encode the header: {e}")))?;
         let metadata = HashMap::from([(METADATA_KEY.to_owned(), json)]);
-        let bytes = safetensors::serialize(raw.iter().map(|(n, r)| (n.as_str(), r)), &Some(metadata))
-            .map_err(|e| bad(format!("cannot encode the tensors: {e:?}")))?;
+        let bytes =
+            safetensors::serialize(raw.iter().map(|(n, r)| (n.as_str(), r)), &Some(metadata))
+                .map_err(|e| bad(format!("cannot encode the tensors: {e:?}")))?;
         write_atomically(path, &bytes).map_err(|source| PlannerError::Io {
             path: path.to_path_buf(),
             source,
@@ -235,29 +242,39 @@ impl WeightsFile {
     }
 }
 
-/// A float tensor's shape and little-endian bytes.
+/// A tensor's dtype (F32, or I64 for counters), shape and little-endian bytes.
 struct RawTensor {
+    dtype: Dtype,
     shape: Vec<usize>,
     bytes: Vec<u8>,
 }
 
 impl RawTensor {
     fn from_tensor(t: &Tensor) -> Result<Self, tch::TchError> {
-        let t = t
-            .f_to_device(tch::Device::Cpu)?
-            .f_to_kind(Kind::Float)?
-            .f_contiguous()?;
-        let values = Vec::<f32>::try_from(&t.f_flatten(0, -1)?)?;
-        Ok(Self {
-            shape: t.size().iter().map(|&d| d as usize).collect(),
-            bytes: values.iter().flat_map(|x| x.to_le_bytes()).collect(),
+        let t = t.f_to_device(tch::Device::Cpu)?.f_contiguous()?;
+        let shape = t.size().iter().map(|&d| d as usize).collect();
+        let flat = t.f_flatten(0, -1)?;
+        Ok(if t.kind() == Kind::Int64 {
+            let values = Vec::<i64>::try_from(&flat)?;
+            Self {
+                dtype: Dtype::I64,
+                shape,
+                bytes: values.iter().flat_map(|x| x.to_le_bytes()).collect(),
+            }
+        } else {
+            let values = Vec::<f32>::try_from(&flat.f_to_kind(Kind::Float)?)?;
+            Self {
+                dtype: Dtype::F32,
+                shape,
+                bytes: values.iter().flat_map(|x| x.to_le_bytes()).collect(),
+            }
         })
     }
 }
 
 impl View for &RawTensor {
     fn dtype(&self) -> Dtype {
-        Dtype::F32
+        self.dtype
     }
 
     fn shape(&self) -> &[usize] {

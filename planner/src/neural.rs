@@ -70,14 +70,13 @@ impl<N: PlanNetwork> NeuralPlanner<N> {
                 input.scenario.name.clone(),
             );
             if !self.builders.contains_key(&key) {
-                let builder = FeatureBuilder::new(input.scenario, self.net.feature_config().clone())
-                    .map_err(|e| self.fail(e.to_string()))?;
+                let builder =
+                    FeatureBuilder::new(input.scenario, self.net.feature_config().clone())
+                        .map_err(|e| self.fail(e.to_string()))?;
                 self.builders.insert(key.clone(), builder);
             }
-            let scene = self.builders[&key]
-                .build(input)
-                .map_err(|e| self.fail(e.to_string()))?;
-            self.scenes.push(scene);
+            let builder = self.builders.get_mut(&key).expect("inserted above");
+            self.scenes.push(builder.build(input));
         }
         Ok(())
     }
@@ -97,7 +96,7 @@ impl<N: PlanNetwork> BatchPlanner for NeuralPlanner<N> {
         for start in (0..inputs.len()).step_by(self.max_batch) {
             let end = (start + self.max_batch).min(inputs.len());
             let scenes: Vec<&SceneFeatures> = self.scenes[start..end].iter().collect();
-            let batch = collate(&scenes).map_err(|e| self.fail(e.to_string()))?;
+            let batch = collate(&scenes);
             let poses = tch::no_grad(|| self.net.plan_poses(&batch))
                 .map_err(|e| self.fail(e.to_string()))?;
             let size = poses.size();
@@ -108,7 +107,7 @@ impl<N: PlanNetwork> BatchPlanner for NeuralPlanner<N> {
                 )));
             }
             let flat: Vec<f32> = Vec::try_from(poses.to_kind(Kind::Float).flatten(0, -1))
-                .map_err(|e| self.fail(e.to_string()))?;
+                .map_err(|e: tch::TchError| self.fail(e.to_string()))?;
             let per_scene = (size[1] * 3) as usize;
             let mut poses_buf: Vec<[f32; 3]> = Vec::with_capacity(size[1] as usize);
             for (j, chunk) in flat.chunks_exact(per_scene).enumerate() {
@@ -140,9 +139,4 @@ impl<N: PlanNetwork> Planner for NeuralPlanner<N> {
     fn plan(&mut self, input: &PlannerInput, out: &mut Trajectory) -> Result<(), PlanError> {
         self.plan_batch(std::slice::from_ref(input), &mut [out])
     }
-}
-
-/// Errors of the planner's setup, for callers that build one before simulating.
-pub fn check_network<N: PlanNetwork>(net: &N) -> Result<(), PlannerError> {
-    net.feature_config().validate()
 }

@@ -36,6 +36,20 @@ impl PlanTfNetwork {
         })
     }
 
+    /// A freshly initialised network (from torch's generator; for benchmarks and tests).
+    pub fn new(
+        model: &crate::config::PlanTfConfig,
+        features: FeatureConfig,
+    ) -> Result<Self, PlannerError> {
+        let vs = VarStore::new(Device::Cpu);
+        let model = PlanTf::new(&vs.root(), model)?;
+        Ok(Self {
+            _vs: vs,
+            model,
+            features,
+        })
+    }
+
     /// The network.
     pub fn model(&self) -> &PlanTf {
         &self.model
@@ -64,5 +78,8 @@ pub const MAX_BATCH: usize = 64;
 
 /// A planner serving the network of `file`.
 pub fn plantf_planner(file: &WeightsFile) -> Result<PlanTfPlanner, PlannerError> {
-    Ok(NeuralPlanner::new(PlanTfNetwork::from_file(file)?, MAX_BATCH))
+    Ok(NeuralPlanner::new(
+        PlanTfNetwork::from_file(file)?,
+        MAX_BATCH,
+    ))
 }

@@ -64,7 +64,12 @@ impl TorchScriptNetwork {
         let dict = FIELDS
             .iter()
             .zip(batch.inputs())
-            .map(|(&(name, _, _), t)| (IValue::String(name.to_owned()), IValue::Tensor(t.shallow_clone())))
+            .map(|(&(name, _, _), t)| {
+                (
+                    IValue::String(name.to_owned()),
+                    IValue::Tensor(t.shallow_clone()),
+                )
+            })
             .collect();
         let out = self
             .module
@@ -85,7 +90,9 @@ impl TorchScriptNetwork {
                     (IValue::String(k), IValue::Tensor(t)) if k == "output_trajectory" => Some(t),
                     _ => None,
                 })
-                .ok_or_else(|| self.error("the returned dict has no tensor `output_trajectory`".to_owned())),
+                .ok_or_else(|| {
+                    self.error("the returned dict has no tensor `output_trajectory`".to_owned())
+                }),
             other => Err(self.error(format!(
                 "forward returned a {}, expected a (B, F, 3) Tensor",
                 kind_of(&other)

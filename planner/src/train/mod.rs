@@ -24,7 +24,10 @@ use gapsim_env::scenario::Scenario;
 use crate::checkpoint::{PlanTfHeader, WeightsFile, OPTIM_M, OPTIM_V};
 use crate::config::PlanTfConfig;
 use crate::error::PlannerError;
-use crate::features::{augment, collate, training_frames, AugmentConfig, FeatureBuilder, FeatureConfig, SceneFeatures};
+use crate::features::{
+    collate, training_frames, AugmentConfig, Augmenter, FeatureBuilder, FeatureConfig,
+    SceneFeatures,
+};
 use crate::model::{loss, PlanTf};
 use optim::{warmup_cosine, AdamW};
 
@@ -118,24 +121,39 @@ impl TrainConfig {
     /// Checks the values.
     pub fn validate(&self) -> Result<(), PlannerError> {
         self.model.validate()?;
-        let bad = |field: &'static str, problem: String| Err(PlannerError::Config { field, problem });
+        let bad =
+            |field: &'static str, problem: String| Err(PlannerError::Config { field, problem });
         if self.epochs == 0 {
             return bad("epochs", "must be at least 1".into());
         }
         if self.batch_size == 0 {
             return bad("batch_size", "must be at least 1".into());
         }
-        if !(self.lr > 0.0 && self.lr.is_finite()) || !(self.min_lr >= 0.0 && self.min_lr <= self.lr) {
-            return bad("lr/min_lr", format!("need 0 <= min_lr <= lr, lr > 0; got {} / {}", self.lr, self.min_lr));
+        if !(self.lr > 0.0 && self.lr.is_finite())
+            || !(self.min_lr >= 0.0 && self.min_lr <= self.lr)
+        {
+            return bad(
+                "lr/min_lr",
+                format!(
+                    "need 0 <= min_lr <= lr, lr > 0; got {} / {}",
+                    self.lr, self.min_lr
+                ),
+            );
         }
         if !(self.weight_decay >= 0.0) || !(self.grad_clip > 0.0) {
-            return bad("weight_decay/grad_clip", "need weight_decay >= 0 and grad_clip > 0".into());
+            return bad(
+                "weight_decay/grad_clip",
+                "need weight_decay >= 0 and grad_clip > 0".into(),
+            );
         }
         if self.sample_every == 0 {
             return bad("sample_every", "must be at least 1".into());
         }
         if !(0.0..1.0).contains(&self.val_fraction) {
-            return bad("val_fraction", format!("must be in [0, 1), got {}", self.val_fraction));
+            return bad(
+                "val_fraction",
+                format!("must be in [0, 1), got {}", self.val_fraction),
+            );
         }
         if self.model.history_steps as usize != self.features.history_steps
             || self.model.future_steps as usize != self.features.future_steps
@@ -172,11 +190,10 @@ impl Dataset {
         let per: Vec<Vec<SceneFeatures>> = scenarios
             .par_iter()
             .map(|s| {
-                let builder = FeatureBuilder::new(s, features.clone())?;
+                let mut builder = FeatureBuilder::new(s, features.clone())?;
                 training_frames(s, features)
-                    .into_iter()
                     .step_by(sample_every.max(1))
-                    .map(|f| builder.from_log(f))
+                    .map(|f| builder.from_log(s, f))
                     .collect::<Result<Vec<_>, _>>()
             })
             .collect::<Result<_, _>>()?;
@@ -319,13 +336,11 @@ impl Trainer {
             path: file.path().to_path_buf(),
             problem,
         };
-        let training = file
-            .header()
-            .training
-            .clone()
-            .ok_or_else(|| bad("not a training checkpoint (no training state): cannot resume".into()))?;
-        let state: TrainState =
-            serde_json::from_value(training).map_err(|e| bad(format!("invalid training state: {e}")))?;
+        let training = file.header().training.clone().ok_or_else(|| {
+            bad("not a training checkpoint (no training state): cannot resume".into())
+        })?;
+        let state: TrainState = serde_json::from_value(training)
+            .map_err(|e| bad(format!("invalid training state: {e}")))?;
         let mut trainer = Self::new(state.config.clone(), device)?;
         file.load_into(&trainer.vs)?;
         let tensors = file.tensors()?;
@@ -336,7 +351,11 @@ impl Trainer {
                     .get(&key)
                     .ok_or_else(|| bad(format!("tensor `{key}` is missing")))?;
                 if saved.size() != slot.size() {
-                    return Err(bad(format!("tensor `{key}` has shape {:?}, expected {:?}", saved.size(), slot.size())));
+                    return Err(bad(format!(
+                        "tensor `{key}` has shape {:?}, expected {:?}",
+                        saved.size(),
+                        slot.size()
+                    )));
                 }
                 tch::no_grad(|| slot.f_copy_(&saved.to_device(device)))?;
             }
@@ -363,11 +382,17 @@ impl Trainer {
 
     /// Writes the checkpoint (weights, AdamW state, header with the run's state) atomically.
     pub fn save(&self, path: &std::path::Path) -> Result<(), PlannerError> {
-        let mut header = PlanTfHeader::new(self.state.config.model.clone(), self.state.config.features.clone());
-        header.training = Some(serde_json::to_value(&self.state).map_err(|e| PlannerError::File {
-            path: path.to_path_buf(),
-            problem: format!("cannot encode the training state: {e}"),
-        })?);
+        let mut header = PlanTfHeader::new(
+            self.state.config.model.clone(),
+            self.state.config.features.clone(),
+        );
+        header.training =
+            Some(
+                serde_json::to_value(&self.state).map_err(|e| PlannerError::File {
+                    path: path.to_path_buf(),
+                    problem: format!("cannot encode the training state: {e}"),
+                })?,
+            );
         let extra: Vec<(String, Tensor)> = self
             .opt
             .moments()
@@ -414,6 +439,7 @@ impl Trainer {
         let mut sums = EpochStats::default();
         let mut perturbed = 0usize;
         let mut lr = cfg.lr;
+        let augmenter = Augmenter::new(cfg.augmentation.clone(), &cfg.features);
         for (b, chunk) in order.chunks(cfg.batch_size).enumerate() {
             let scenes: Vec<(SceneFeatures, bool)> = chunk
                 .par_iter()
@@ -422,15 +448,15 @@ impl Trainer {
                     let mut s = data.samples[i].clone();
                     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
                     rng.set_stream(((epoch as u64) << 32) | (b * cfg.batch_size + j) as u64);
-                    let p = augment(&mut s, &cfg.augmentation, &mut rng);
+                    let p = augmenter.augment(&mut s, &mut rng).is_some();
                     (s, p)
                 })
                 .collect();
             perturbed += scenes.iter().filter(|s| s.1).count();
             let refs: Vec<&SceneFeatures> = scenes.iter().map(|s| &s.0).collect();
-            let batch = collate(&refs)?.to_device(device);
+            let batch = collate(&refs).to_device(device);
             let out = self.model.forward_t(&batch, true);
-            let l = loss::plantf_loss(&out, &batch)?;
+            let l = loss::batch_loss(&out, &batch)?;
             self.opt.zero_grad();
             l.total.backward();
             let norm = self.opt.clip_grad_norm(cfg.grad_clip);
@@ -441,7 +467,10 @@ impl Trainer {
             if !total_loss.is_finite() {
                 return Err(PlannerError::Config {
                     field: "lr",
-                    problem: format!("the loss became {total_loss} at step {} (lower the learning rate?)", self.state.step),
+                    problem: format!(
+                        "the loss became {total_loss} at step {} (lower the learning rate?)",
+                        self.state.step
+                    ),
                 });
             }
             sums.loss += total_loss;
@@ -475,20 +504,34 @@ impl Trainer {
 
     /// Loss and ego metrics over `data` in eval mode (no augmentation).
     pub fn evaluate(&self, data: &Dataset) -> Result<EvalStats, PlannerError> {
-        evaluate(&self.model, data, self.state.config.batch_size, self.vs.device())
+        evaluate(
+            &self.model,
+            data,
+            self.state.config.batch_size,
+            self.vs.device(),
+        )
     }
 }
 
 /// Loss and ego metrics of `model` over `data` in eval mode.
-pub fn evaluate(model: &PlanTf, data: &Dataset, batch_size: usize, device: Device) -> Result<EvalStats, PlannerError> {
+pub fn evaluate(
+    model: &PlanTf,
+    data: &Dataset,
+    batch_size: usize,
+    device: Device,
+) -> Result<EvalStats, PlannerError> {
     let mut s = EvalStats::default();
     tch::no_grad(|| -> Result<(), PlannerError> {
         for chunk in data.samples.chunks(batch_size.max(1)) {
             let refs: Vec<&SceneFeatures> = chunk.iter().collect();
-            let batch = collate(&refs)?.to_device(device);
+            let batch = collate(&refs).to_device(device);
             let out = model.forward_t(&batch, false);
-            let l = loss::plantf_loss(&out, &batch)?;
-            let m = loss::ego_metrics(&out, &batch)?;
+            let l = loss::batch_loss(&out, &batch)?;
+            let targets = batch.target.as_ref().ok_or_else(|| PlannerError::Batch {
+                field: "target".into(),
+                problem: "validation samples have no targets".into(),
+            })?;
+            let m = loss::ego_metrics(&out, targets);
             let n = chunk.len() as f64;
             s.loss += l.total.double_value(&[]) * n;
             s.min_ade += m.min_ade * n;

@@ -168,7 +168,10 @@ mod tests {
         assert!(decays("map_encoder.speed_limit_emb.0.weight", 2));
         assert!(!decays("norm.weight", 1));
         assert!(!decays("pos_emb.0.bias", 1));
-        assert!(!decays("agent_encoder.history_encoder.levels.0.blocks.0.attn.rpb", 2));
+        assert!(!decays(
+            "agent_encoder.history_encoder.levels.0.blocks.0.attn.rpb",
+            2
+        ));
         assert!(!decays("agent_encoder.ego_state_emb.query", 3));
     }
 

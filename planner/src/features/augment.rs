@@ -1,0 +1,319 @@
+//! PlanTF's training augmentation: perturb the ego's current state and re-normalise the
+//! whole sample to the perturbed pose, so that the model learns to return to the expert's
+//! future from a state slightly off it.
+//!
+//! With probability p (0.5) uniform noise is drawn for the ego's current state: x +-1.0 m,
+//! y +-0.75 m, yaw +-0.35 rad (in the ego frame), v +-1 m/s (clamped at 0), a +-0.5 m/s^2,
+//! steering +-0.2 rad. The sample is left unchanged when the perturbed ego box overlaps any
+//! other agent's box at the current step. Otherwise, by [`PerturbationMode`]:
+//! - [`PerturbationMode::Renormalize`] (PlanTF): the ego's current pose becomes the
+//!   perturbed one and every position, vector, heading, velocity, map point, polygon centre
+//!   and target is expressed in the frame of that pose (the ego's current pose is then 0);
+//!   the map validity mask is recomputed in the new frame (polygons are kept even if none
+//!   of their points stays valid); the ego target becomes the expert's future seen from the
+//!   perturbed pose; agent targets (displacements) are rotated. The ego's current velocity
+//!   becomes (v', vy) in its new body frame.
+//! - [`PerturbationMode::NoRenormalize`] (the paper's ablation): only `current_state`'s v,
+//!   a and steering and the ego's current pose (agent row 0, last step: position and
+//!   heading) change; the frame, `current_state`'s x, y, yaw and the targets stay.
+//! - [`PerturbationMode::Off`]: nothing changes.
+
+use gapsim_env::geometry::{wrap_angle, OrientedBox, Pose};
+use rand::{Rng, RngExt};
+use serde::{Deserialize, Serialize};
+
+use super::scene::SceneFeatures;
+use super::{FeatureConfig, Frame};
+
+/// How the perturbation is applied (the paper's ablation switches).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PerturbationMode {
+    /// No perturbation.
+    Off,
+    /// Perturb and re-normalise the sample to the perturbed pose (PlanTF).
+    #[default]
+    Renormalize,
+    /// Perturb the ego's current state only; frame and targets unchanged.
+    NoRenormalize,
+}
+
+/// Half widths of the uniform noise on the ego's current state.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct StateNoise {
+    /// x, along the ego heading [m] (1.0).
+    pub x: f64,
+    /// y, to the left [m] (0.75).
+    pub y: f64,
+    /// Yaw [rad] (0.35).
+    pub yaw: f64,
+    /// Longitudinal velocity [m/s] (1.0).
+    pub v: f64,
+    /// Longitudinal acceleration [m/s^2] (0.5).
+    pub a: f64,
+    /// Steering angle [rad] (0.2).
+    pub steering: f64,
+}
+
+impl Default for StateNoise {
+    fn default() -> Self {
+        Self {
+            x: 1.0,
+            y: 0.75,
+            yaw: 0.35,
+            v: 1.0,
+            a: 0.5,
+            steering: 0.2,
+        }
+    }
+}
+
+/// The augmentation's settings.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AugmentConfig {
+    /// How the perturbation is applied.
+    pub mode: PerturbationMode,
+    /// Probability of perturbing a sample (0.5).
+    pub probability: f64,
+    /// Noise half widths.
+    pub noise: StateNoise,
+}
+
+impl Default for AugmentConfig {
+    fn default() -> Self {
+        Self {
+            mode: PerturbationMode::default(),
+            probability: 0.5,
+            noise: StateNoise::default(),
+        }
+    }
+}
+
+/// One draw of the noise, in the sample's frame (the ego's current pose is the origin).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Perturbation {
+    /// x offset of the rear axle [m].
+    pub dx: f64,
+    /// y offset of the rear axle [m].
+    pub dy: f64,
+    /// Yaw offset [rad].
+    pub dyaw: f64,
+    /// Velocity offset [m/s] (the result is clamped at 0).
+    pub dv: f64,
+    /// Acceleration offset [m/s^2].
+    pub da: f64,
+    /// Steering offset [rad].
+    pub dsteering: f64,
+}
+
+/// Applies [`AugmentConfig`] to samples built with a given [`FeatureConfig`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Augmenter {
+    config: AugmentConfig,
+    rear_axle_to_center: f64,
+    valid_box: f64,
+}
+
+impl Augmenter {
+    /// An augmenter for samples built with `features` (its vehicle and validity box).
+    pub fn new(config: AugmentConfig, features: &FeatureConfig) -> Self {
+        Self {
+            config,
+            rear_axle_to_center: features.vehicle.rear_axle_to_center,
+            valid_box: features.valid_box,
+        }
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &AugmentConfig {
+        &self.config
+    }
+
+    /// Draws a perturbation (uniform in each half width).
+    pub fn draw<R: Rng + ?Sized>(&self, rng: &mut R) -> Perturbation {
+        let n = &self.config.noise;
+        let mut u = |half: f64| (rng.random::<f64>() * 2.0 - 1.0) * half;
+        Perturbation {
+            dx: u(n.x),
+            dy: u(n.y),
+            dyaw: u(n.yaw),
+            dv: u(n.v),
+            da: u(n.a),
+            dsteering: u(n.steering),
+        }
+    }
+
+    /// With the configured probability, draws a perturbation and applies it (see the module
+    /// docs). Returns the perturbation when the sample was changed, `None` when it was left
+    /// unchanged (mode off, not drawn, or the perturbed ego box collides).
+    pub fn augment<R: Rng + ?Sized>(
+        &self,
+        sample: &mut SceneFeatures,
+        rng: &mut R,
+    ) -> Option<Perturbation> {
+        if self.config.mode == PerturbationMode::Off {
+            return None;
+        }
+        if rng.random::<f64>() >= self.config.probability {
+            return None;
+        }
+        let p = self.draw(rng);
+        self.apply(sample, &p).then_some(p)
+    }
+
+    /// Applies `p` by the configured mode; false (sample unchanged) when the mode is off or
+    /// the perturbed ego box overlaps another agent's box at the current step.
+    pub fn apply(&self, sample: &mut SceneFeatures, p: &Perturbation) -> bool {
+        if self.config.mode == PerturbationMode::Off || self.collides(sample, p) {
+            return false;
+        }
+        let t = sample.current_step();
+        let k = sample.at(0, t);
+        let v = (sample.current_state[3] as f64 + p.dv).max(0.0);
+        sample.current_state[3] = v as f32;
+        sample.current_state[4] += p.da as f32;
+        sample.current_state[5] += p.dsteering as f32;
+        match self.config.mode {
+            PerturbationMode::Off => unreachable!("handled above"),
+            PerturbationMode::NoRenormalize => {
+                sample.agent_position[2 * k] = p.dx as f32;
+                sample.agent_position[2 * k + 1] = p.dy as f32;
+                sample.agent_heading[k] = p.dyaw as f32;
+            }
+            PerturbationMode::Renormalize => {
+                // the current velocity in the ego's body frame, its longitudinal part perturbed
+                let h = sample.agent_heading[k] as f64;
+                let (vx, vy) = (
+                    sample.agent_velocity[2 * k] as f64,
+                    sample.agent_velocity[2 * k + 1] as f64,
+                );
+                let body_vy = Frame::new(0.0, 0.0, h).vector(vx, vy)[1];
+                renormalize(sample, [p.dx, p.dy, p.dyaw], self.valid_box);
+                sample.agent_position[2 * k] = 0.0;
+                sample.agent_position[2 * k + 1] = 0.0;
+                sample.agent_heading[k] = 0.0;
+                sample.agent_velocity[2 * k] = v as f32;
+                sample.agent_velocity[2 * k + 1] = body_vy as f32;
+            }
+        }
+        true
+    }
+
+    /// Whether the ego box at the perturbed pose overlaps the box of any other agent valid
+    /// at the current step.
+    pub fn collides(&self, sample: &SceneFeatures, p: &Perturbation) -> bool {
+        let t = sample.current_step();
+        let [width, length] = sample.shape(0, t);
+        let ego = OrientedBox::new(
+            Pose::new(p.dx, p.dy, p.dyaw).forward(self.rear_axle_to_center),
+            length as f64,
+            width as f64,
+        );
+        (1..sample.agents).any(|a| {
+            if !sample.valid(a, t) {
+                return false;
+            }
+            let [x, y] = sample.position(a, t);
+            let [w, l] = sample.shape(a, t);
+            let other = OrientedBox::new(
+                Pose::new(x as f64, y as f64, sample.heading(a, t) as f64),
+                l as f64,
+                w as f64,
+            );
+            ego.intersects(&other)
+        })
+    }
+}
+
+/// Expresses the whole sample in the frame of `pose` = (x, y, heading), given in the
+/// sample's current frame: agent positions, headings and velocities at valid steps (invalid
+/// steps stay 0), map points, vectors, orientations and polygon centres, the map validity
+/// mask (recomputed with the box half size `valid_box`), the targets (ego row: positions
+/// and wrapped headings; agents: displacements rotated), `current_state`'s x, y, yaw (set
+/// to 0) and the global `origin`.
+pub fn renormalize(sample: &mut SceneFeatures, pose: [f64; 3], valid_box: f64) {
+    let f = Frame::new(pose[0], pose[1], pose[2]);
+    let dyaw = pose[2] as f32;
+    let n = sample.agents * sample.steps;
+    for k in 0..n {
+        if !sample.agent_valid_mask[k] {
+            continue;
+        }
+        let p = f.point(
+            sample.agent_position[2 * k] as f64,
+            sample.agent_position[2 * k + 1] as f64,
+        );
+        sample.agent_position[2 * k] = p[0] as f32;
+        sample.agent_position[2 * k + 1] = p[1] as f32;
+        let v = f.vector(
+            sample.agent_velocity[2 * k] as f64,
+            sample.agent_velocity[2 * k + 1] as f64,
+        );
+        sample.agent_velocity[2 * k] = v[0] as f32;
+        sample.agent_velocity[2 * k + 1] = v[1] as f32;
+        sample.agent_heading[k] -= dyaw;
+    }
+    let pts = sample.map_point_position.len() / 2;
+    for k in 0..pts {
+        let p = f.point(
+            sample.map_point_position[2 * k] as f64,
+            sample.map_point_position[2 * k + 1] as f64,
+        );
+        sample.map_point_position[2 * k] = p[0] as f32;
+        sample.map_point_position[2 * k + 1] = p[1] as f32;
+        let v = f.vector(
+            sample.map_point_vector[2 * k] as f64,
+            sample.map_point_vector[2 * k + 1] as f64,
+        );
+        sample.map_point_vector[2 * k] = v[0] as f32;
+        sample.map_point_vector[2 * k + 1] = v[1] as f32;
+    }
+    for o in &mut sample.map_point_orientation {
+        *o -= dyaw;
+    }
+    for c in sample.map_polygon_center.chunks_exact_mut(3) {
+        let p = f.point(c[0] as f64, c[1] as f64);
+        c[0] = p[0] as f32;
+        c[1] = p[1] as f32;
+        c[2] -= dyaw;
+    }
+    let pp = sample.points;
+    for m in 0..sample.polygons {
+        for i in 0..pp {
+            let [x, y] = sample.map_point(m, 0, i);
+            sample.map_valid_mask[m * pp + i] =
+                (x as f64).abs() < valid_box && (y as f64).abs() < valid_box;
+        }
+    }
+    if let Some(t) = &mut sample.target {
+        let fs = t.future_steps;
+        for k in 0..sample.agents * fs {
+            if !t.valid[k] {
+                continue;
+            }
+            let (x, y) = (t.target[3 * k] as f64, t.target[3 * k + 1] as f64);
+            if k < fs {
+                // the ego: its future positions seen from the new pose
+                let p = f.point(x, y);
+                t.target[3 * k] = p[0] as f32;
+                t.target[3 * k + 1] = p[1] as f32;
+                t.target[3 * k + 2] = wrap_angle(t.target[3 * k + 2] as f64 - pose[2]) as f32;
+            } else {
+                let v = f.vector(x, y);
+                t.target[3 * k] = v[0] as f32;
+                t.target[3 * k + 1] = v[1] as f32;
+            }
+        }
+    }
+    sample.current_state[0] = 0.0;
+    sample.current_state[1] = 0.0;
+    sample.current_state[2] = 0.0;
+    let o = Frame::new(0.0, 0.0, -sample.origin[2]).vector(pose[0], pose[1]);
+    sample.origin = [
+        sample.origin[0] + o[0],
+        sample.origin[1] + o[1],
+        sample.origin[2] + pose[2],
+    ];
+}
