@@ -56,19 +56,18 @@ pub fn bench_planner(
     let mut episode = Episode::new();
     episode.reset(s, SimMode::OpenLoop, 0, None, false)?;
     let (mut total_ms, mut feature_ms) = (Vec::new(), Vec::new());
-    let mut out = Trajectory::default();
     let mut tokens = (0usize, 0usize);
     for k in 0..steps {
         if episode.is_over() {
             episode.reset(s, SimMode::OpenLoop, 0, None, false)?;
         }
-        let (input, _) = episode.planner_io(s);
+        let (input, out) = episode.planner_io(s);
         let t = Instant::now();
         let scene = builder.build(&input);
         let f = t.elapsed().as_secs_f64() * 1e3;
         tokens = (scene.agents, scene.polygons);
         let t = Instant::now();
-        planner.plan_batch(std::slice::from_ref(&input), &mut [&mut out])?;
+        planner.plan_batch(std::slice::from_ref(&input), &mut [out])?;
         let total = t.elapsed().as_secs_f64() * 1e3;
         if k > 0 {
             // the first call builds the scenario's map cache and warms libtorch up
@@ -92,7 +91,6 @@ pub fn bench_planner(
             e.reset(s, SimMode::OpenLoop, 0, None, false).map(|_| e)
         })
         .collect::<Result<_, _>>()?;
-    let mut outs: Vec<Trajectory> = vec![Trajectory::default(); batch];
     let mut batch_ms = Vec::new();
     for k in 0..steps {
         for (e, s) in episodes.iter_mut().zip(&chosen) {
@@ -100,18 +98,17 @@ pub fn bench_planner(
                 e.reset(s, SimMode::OpenLoop, 0, None, false)?;
             }
         }
-        let inputs: Vec<PlannerInput> = episodes
+        let (inputs, mut refs): (Vec<PlannerInput>, Vec<&mut Trajectory>) = episodes
             .iter_mut()
             .zip(&chosen)
-            .map(|(e, s)| e.planner_io(s).0)
-            .collect();
-        let mut refs: Vec<&mut Trajectory> = outs.iter_mut().collect();
+            .map(|(e, s)| e.planner_io(s))
+            .unzip();
         let t = Instant::now();
         planner.plan_batch(&inputs, &mut refs)?;
         if k > 0 {
             batch_ms.push(t.elapsed().as_secs_f64() * 1e3);
         }
-        drop(inputs);
+        drop((inputs, refs));
         for (e, s) in episodes.iter_mut().zip(&chosen) {
             let next = s.ego[e.frame() + 1];
             e.accept_plan(s)?;

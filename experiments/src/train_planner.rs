@@ -65,6 +65,10 @@ pub struct TrainPlannerArgs {
     /// Continue the run in --out from its checkpoint (same results as an uninterrupted run).
     #[arg(long)]
     resume: bool,
+    /// libtorch threads (default: libtorch's choice, one per core; 1 is faster on a busy
+    /// machine).
+    #[arg(long)]
+    torch_threads: Option<i32>,
     /// Stop (with a checkpoint) after this many epochs of this invocation.
     #[arg(long)]
     stop_after: Option<usize>,
@@ -186,6 +190,9 @@ pub fn train_planner(args: TrainPlannerArgs) -> Result<ExitCode> {
         "cuda" => tch::Device::cuda_if_available(),
         other => bail!("unknown --device '{other}': expected cpu or cuda"),
     };
+    if let Some(t) = args.torch_threads {
+        tch::set_num_threads(t);
+    }
     let ckpt = args.out.join("checkpoint.safetensors");
     let config_path = args.out.join("config.json");
     let mut trainer = if args.resume {
