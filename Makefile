@@ -35,12 +35,13 @@ build: venv
 DEMO_OUT := $(CURDIR)/out/demo
 SUITE := $(CURDIR)/data/suites/synth-test14-random-seed0-n20.bin
 ADAPTER := $(DEMO_OUT)/adapter
+PLANTF := $(DEMO_OUT)/plantf
 
 demo: build
-	@echo "== gapsim demo 1/6: nuPlan tracker conformance ($(SHARED)/conformance) =="
+	@echo "== gapsim demo 1/8: nuPlan tracker conformance ($(SHARED)/conformance) =="
 	$(GAPSIM) conformance $(SHARED)/conformance
 	@bash scripts/demo-summary.sh $(GAPSIM) $(SHARED)/conformance
-	@echo "== gapsim demo 2/6: the synth-test14-random suite (cached in data/suites) =="
+	@echo "== gapsim demo 2/8: the synth-test14-random suite (cached in data/suites) =="
 	$(GAPSIM) generate --suite synth-test14-random --out $(CURDIR)/data/suites
 	$(GAPSIM) scenario stats $(SUITE)
 	@mkdir -p $(DEMO_OUT)
@@ -49,22 +50,30 @@ demo: build
 	  stopping_with_lead following_lane_with_lead near_multiple_vehicles traversing_pickup_dropoff \
 	  behind_long_vehicle waiting_for_pedestrian_to_cross stationary_in_traffic; do \
 	  $(GAPSIM) render $(SUITE) --type $$t --t 3.0 --size 500 --scale 6 --out $(DEMO_OUT)/$$t.png; done
-	@echo "== gapsim demo 3/6: a real Waymo Open Motion scenario =="
+	@echo "== gapsim demo 3/8: a real Waymo Open Motion scenario =="
 	$(GAPSIM) import-womd $(SHARED)/womd_dev/test.json --out $(DEMO_OUT)
 	$(GAPSIM) scenario info $(DEMO_OUT)/womd_1c365f15b70ebdbf.json
 	$(GAPSIM) render $(DEMO_OUT)/womd_1c365f15b70ebdbf.json --out $(DEMO_OUT)/womd.png
-	@echo "== gapsim demo 4/6: the imitation gap, log replay + perfect tracking vs LQR (NR-CLS) =="
+	@echo "== gapsim demo 4/8: the imitation gap, log replay + perfect tracking vs LQR (NR-CLS) =="
 	$(GAPSIM) simulate --suite $(SUITE) --tracker perfect --out $(DEMO_OUT)/nr-cls-perfect
 	$(GAPSIM) simulate --suite $(SUITE) --tracker lqr --out $(DEMO_OUT)/nr-cls-lqr
-	@echo "== gapsim demo 5/6: train the RL adapter (PPO, 10M env steps; resumes if interrupted) =="
+	@echo "== gapsim demo 5/8: train the RL adapter (PPO, 10M env steps; resumes if interrupted) =="
 	$(GAPSIM) generate --suite synth-test14-hard --out $(CURDIR)/data/suites
 	@if [ -f $(ADAPTER)/checkpoint.safetensors ]; then \
 	  $(GAPSIM) train-adapter --out $(ADAPTER) --resume; \
 	else $(GAPSIM) train-adapter --out $(ADAPTER); fi
-	@echo "== gapsim demo 6/6: the imitation-gap table (log replay + perfect / LQR / iLQR / RL adapter) =="
+	@echo "== gapsim demo 6/8: the imitation-gap table (log replay + perfect / LQR / iLQR / RL adapter) =="
 	$(GAPSIM) imitation-gap --suites synth-test14-random,synth-test14-hard \
 	  --adapter $(ADAPTER)/checkpoint.safetensors --no-dynamic --out $(DEMO_OUT)/imitation-gap
-	@echo "pictures, score tables, the adapter's learning curve and the imitation-gap chart in $(DEMO_OUT)"
+	@echo "== gapsim demo 7/8: PlanTF in tch: conformance with the original network, imitation training (small preset; resumes) =="
+	$(GAPSIM) plantf-conformance $(SHARED)/plantf_conformance | tail -n 3
+	@if [ -f $(PLANTF)/checkpoint.safetensors ]; then \
+	  $(GAPSIM) train-planner --torch-threads 1 --out $(PLANTF) --resume; \
+	else $(GAPSIM) train-planner --torch-threads 1 --out $(PLANTF); fi
+	@echo "== gapsim demo 8/8: PlanTF in closed loop behind LQR (synth-test14-random, NR-CLS) =="
+	$(GAPSIM) simulate --suite $(SUITE) --planner plantf:$(PLANTF)/checkpoint.safetensors --tracker lqr \
+	  --out $(DEMO_OUT)/nr-cls-plantf-lqr
+	@echo "pictures, score tables, the adapter's learning curve, the imitation-gap chart and PlanTF's loss curve in $(DEMO_OUT)"
 
 lint:
 	cargo fmt --all -- --check
@@ -87,6 +96,7 @@ bench: build
 	cargo bench -p gapsim-env --bench trackers --bench map --bench planners
 	$(GAPSIM) bench env
 	$(GAPSIM) bench train
+	$(GAPSIM) bench planner
 
 clean-venv:
 	rm -rf $(VENV)

@@ -536,6 +536,40 @@ impl Trainer {
         Checkpoint::write(path.as_ref(), &header, &tensors)
     }
 
+    /// A fresh run of `config` whose policy and normalisers start from the checkpoint at
+    /// `path` (fine-tuning: e.g. an adapter trained behind log replay, adapted to another
+    /// planner's trajectories). Adam's state and the counters start anew; the network
+    /// (`hidden`, `log_std`) must be the checkpoint's.
+    pub fn fine_tune(
+        config: PpoConfig,
+        path: impl AsRef<Path>,
+        expected_layout: &str,
+    ) -> Result<Self, AdapterError> {
+        let mut checkpoint = Checkpoint::read(path.as_ref(), expected_layout)?;
+        let header = checkpoint.header.clone();
+        if header.config.hidden != config.hidden || header.config.log_std != config.log_std {
+            return Err(AdapterError::Config {
+                field: "hidden/log_std",
+                problem: format!(
+                    "the checkpoint {} has hidden {:?} and log std {:?}, the config {:?} and {:?}",
+                    path.as_ref().display(),
+                    header.config.hidden,
+                    header.config.log_std,
+                    config.hidden,
+                    config.log_std
+                ),
+            });
+        }
+        let mut trainer = Self::new(config, header.obs_size, header.action_size)?;
+        trainer.policy = checkpoint.take_policy(trainer.config.device.device())?;
+        trainer.optimizer = Adam::new(trainer.policy.named_parameters(), trainer.config.adam_eps)?;
+        trainer.normalizer = header.normalizer;
+        if let Some(r) = header.reward_normalizer {
+            trainer.reward_normalizer = r;
+        }
+        Ok(trainer)
+    }
+
     /// Resumes a run saved by [`save`](Self::save), checking that it was trained on
     /// `expected_layout`. The next update is the one that followed the save.
     pub fn load(path: impl AsRef<Path>, expected_layout: &str) -> Result<Self, AdapterError> {

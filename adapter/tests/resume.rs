@@ -139,3 +139,56 @@ fn mismatched_env_is_refused() {
         "{err}"
     );
 }
+
+/// Fine-tuning starts from the checkpoint's policy and normaliser (the same deterministic
+/// actions) with fresh counters, and refuses a checkpoint of another network.
+#[test]
+fn fine_tune_starts_from_the_checkpoint_policy() {
+    let dir = tempfile::tempdir().unwrap();
+    let base = config(LogStd::StateIndependent { init: 0.0 });
+    let mut trained = Trainer::new(base.clone(), 1, 1).unwrap();
+    run(&mut trained, 3);
+    let path = dir.path().join("trained.safetensors");
+    trained
+        .save(&path, LAYOUT, &serde_json::Value::Null)
+        .unwrap();
+
+    let tuned = Trainer::fine_tune(
+        PpoConfig {
+            seed: 7,
+            ..base.clone()
+        },
+        &path,
+        LAYOUT,
+    )
+    .unwrap();
+    assert_eq!(tuned.updates_done(), 0);
+    assert_eq!(tuned.global_step(), 0);
+    let obs = [-0.7f32, 0.1, 0.9, 2.0];
+    let (mut a, mut b) = ([0.0f32; 4], [0.0f32; 4]);
+    trained.mean_action(&obs, 4, &mut a).unwrap();
+    tuned.mean_action(&obs, 4, &mut b).unwrap();
+    assert_eq!(a, b);
+    // a fresh trainer of the same seed acts differently: the weights came from the file
+    let fresh = Trainer::new(
+        PpoConfig {
+            seed: 7,
+            ..base.clone()
+        },
+        1,
+        1,
+    )
+    .unwrap();
+    fresh.mean_action(&obs, 4, &mut b).unwrap();
+    assert_ne!(a, b);
+
+    let other = PpoConfig {
+        hidden: vec![8],
+        ..base
+    };
+    let err = Trainer::fine_tune(other, &path, LAYOUT)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("hidden"), "{err}");
+}

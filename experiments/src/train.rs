@@ -68,6 +68,11 @@ pub struct TrainArgs {
     /// Continue the run in --out from its checkpoint (same results as an uninterrupted run).
     #[arg(long)]
     resume: bool,
+    /// Start from this adapter checkpoint's policy and normalisers (fine-tuning, e.g. an
+    /// adapter trained behind log replay adapted to PlanTF's trajectories); the PPO
+    /// schedule starts anew.
+    #[arg(long)]
+    init_from: Option<PathBuf>,
     /// Save a checkpoint every this many updates (and at the end).
     #[arg(long, default_value_t = 10)]
     checkpoint_every: u64,
@@ -86,6 +91,8 @@ struct RunSpec {
     num_envs: usize,
     env: EnvConfig,
     ppo: PpoConfig,
+    #[serde(default)]
+    init_from: Option<PathBuf>,
 }
 
 /// The training env configuration: same-step autoreset (what PPO needs), random start
@@ -275,6 +282,7 @@ pub fn train(args: TrainArgs) -> Result<ExitCode> {
         num_envs: args.num_envs,
         env: env_config.clone(),
         ppo: ppo.clone(),
+        init_from: args.init_from.clone(),
     };
     let layout = observation_layout(&env_config.observation);
     let ckpt = args.out.join("checkpoint.safetensors");
@@ -327,11 +335,15 @@ pub fn train(args: TrainArgs) -> Result<ExitCode> {
         std::fs::create_dir_all(&args.out)
             .with_context(|| format!("cannot create {}", args.out.display()))?;
         write_atomic_bytes(&run_json, serde_json::to_string_pretty(&spec)?.as_bytes())?;
-        let trainer = Trainer::new(
-            ppo.clone(),
-            gapsim_env::rl::observation_size(&env_config.observation),
-            2,
-        )?;
+        let trainer = match &args.init_from {
+            Some(init) => Trainer::fine_tune(ppo.clone(), init, &layout)
+                .with_context(|| format!("--init-from {}", init.display()))?,
+            None => Trainer::new(
+                ppo.clone(),
+                gapsim_env::rl::observation_size(&env_config.observation),
+                2,
+            )?,
+        };
         (trainer, csv_header())
     };
 
