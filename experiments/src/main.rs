@@ -5,6 +5,7 @@ mod bench;
 mod bench_planner;
 mod chart;
 mod generate;
+mod planner_table;
 mod plantf;
 mod scenarios;
 mod simulate;
@@ -50,6 +51,8 @@ enum Command {
     TrainPlanner(train_planner::TrainPlannerArgs),
     /// Check gapsim's PlanTF network against the original network's golden outputs.
     PlantfConformance(plantf::ConformanceArgs),
+    /// OLS / NR-CLS / R-CLS of planners behind trackers on suites, as one table.
+    PlannerTable(planner_table::PlannerTableArgs),
     /// Inspect scenario files.
     #[command(subcommand)]
     Scenario(scenarios::ScenarioCommand),
@@ -72,6 +75,7 @@ fn main() -> ExitCode {
         Command::ImitationGap(args) => study::imitation_gap(args),
         Command::TrainPlanner(args) => train_planner::train_planner(args),
         Command::PlantfConformance(args) => plantf::conformance(args),
+        Command::PlannerTable(args) => planner_table::planner_table(args),
     };
     match result {
         Ok(code) => code,
