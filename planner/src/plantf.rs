@@ -27,7 +27,7 @@ impl PlanTfNetwork {
     /// Builds the network `file`'s header describes and loads its weights.
     pub fn from_file(file: &WeightsFile) -> Result<Self, PlannerError> {
         let vs = VarStore::new(Device::Cpu);
-        let model = PlanTf::new(&vs.root(), &file.header().model)?;
+        let model = PlanTf::new(vs.root(), &file.header().model)?;
         file.load_into(&vs)?;
         Ok(Self {
             _vs: vs,
@@ -42,7 +42,7 @@ impl PlanTfNetwork {
         features: FeatureConfig,
     ) -> Result<Self, PlannerError> {
         let vs = VarStore::new(Device::Cpu);
-        let model = PlanTf::new(&vs.root(), model)?;
+        let model = PlanTf::new(vs.root(), model)?;
         Ok(Self {
             _vs: vs,
             model,

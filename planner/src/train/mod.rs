@@ -129,9 +129,9 @@ impl TrainConfig {
         if self.batch_size == 0 {
             return bad("batch_size", "must be at least 1".into());
         }
-        if !(self.lr > 0.0 && self.lr.is_finite())
-            || !(self.min_lr >= 0.0 && self.min_lr <= self.lr)
-        {
+        let lr_ok =
+            self.lr > 0.0 && self.lr.is_finite() && self.min_lr >= 0.0 && self.min_lr <= self.lr;
+        if !lr_ok {
             return bad(
                 "lr/min_lr",
                 format!(
@@ -140,7 +140,8 @@ impl TrainConfig {
                 ),
             );
         }
-        if !(self.weight_decay >= 0.0) || !(self.grad_clip > 0.0) {
+        let decay_ok = self.weight_decay >= 0.0 && self.grad_clip > 0.0;
+        if !decay_ok {
             return bad(
                 "weight_decay/grad_clip",
                 "need weight_decay >= 0 and grad_clip > 0".into(),
@@ -226,11 +227,11 @@ impl Dataset {
 
 /// Splits `scenarios` into training and validation scenarios (a seeded shuffle; at least
 /// one validation scenario when the fraction is positive and there are two or more).
-pub fn split_scenarios<'a>(
-    scenarios: &'a [Scenario],
+pub fn split_scenarios(
+    scenarios: &[Scenario],
     val_fraction: f64,
     seed: u64,
-) -> (Vec<&'a Scenario>, Vec<&'a Scenario>) {
+) -> (Vec<&Scenario>, Vec<&Scenario>) {
     let mut order: Vec<usize> = (0..scenarios.len()).collect();
     order.shuffle(&mut ChaCha8Rng::seed_from_u64(seed ^ 0x5eed_5911));
     let mut n_val = (scenarios.len() as f64 * val_fraction).round() as usize;
@@ -315,7 +316,7 @@ impl Trainer {
         config.validate()?;
         tch::manual_seed(config.seed as i64);
         let vs = VarStore::new(device);
-        let model = PlanTf::new(&vs.root(), &config.model)?;
+        let model = PlanTf::new(vs.root(), &config.model)?;
         let opt = AdamW::new(trainable(&vs), config.weight_decay);
         Ok(Self {
             state: TrainState {
@@ -439,7 +440,7 @@ impl Trainer {
         let mut sums = EpochStats::default();
         let mut perturbed = 0usize;
         let mut lr = cfg.lr;
-        let augmenter = Augmenter::new(cfg.augmentation.clone(), &cfg.features);
+        let augmenter = Augmenter::new(cfg.augmentation, &cfg.features);
         for (b, chunk) in order.chunks(cfg.batch_size).enumerate() {
             let scenes: Vec<(SceneFeatures, bool)> = chunk
                 .par_iter()
