@@ -7,6 +7,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use gapsim_env::scenario::write_atomic_bytes;
 use gapsim_planner::checkpoint::WeightsFile;
+use gapsim_planner::features::PerturbationMode;
 use gapsim_planner::train::{
     split_scenarios, Dataset, EpochStats, EvalStats, TrainConfig, Trainer,
 };
@@ -53,6 +54,10 @@ pub struct TrainPlannerArgs {
     /// Feed the ego's history to the history encoder.
     #[arg(long)]
     ego_history: bool,
+    /// State perturbation: renormalize (PlanTF: perturb and re-normalise the sample to the
+    /// perturbed pose), no-renormalize (perturb the current state only) or off.
+    #[arg(long)]
+    augmentation: Option<String>,
     /// Training seed (weights, split, shuffles, augmentation).
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -120,6 +125,16 @@ fn config_from_args(args: &TrainPlannerArgs) -> Result<TrainConfig> {
     }
     if args.ego_history {
         config.model.use_ego_history = true;
+    }
+    if let Some(mode) = &args.augmentation {
+        config.augmentation.mode = match mode.as_str() {
+            "renormalize" => PerturbationMode::Renormalize,
+            "no-renormalize" => PerturbationMode::NoRenormalize,
+            "off" => PerturbationMode::Off,
+            other => bail!(
+                "unknown --augmentation '{other}': expected renormalize, no-renormalize or off"
+            ),
+        };
     }
     config.seed = args.seed;
     config.validate().context("training config")?;
