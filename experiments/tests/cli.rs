@@ -541,3 +541,102 @@ fn train_adapter_resumes_to_the_uninterrupted_run_and_drives_as_a_tracker() {
         assert!(err.contains(message) && !err.contains("panicked"), "{err}");
     }
 }
+
+/// `train-planner` on one scenario with a tiny PlanTF, resumed; the checkpoint then plans in
+/// `simulate` and is the frozen planner of `train-adapter`; a bad planner file is named.
+#[test]
+fn train_planner_resumes_and_its_checkpoint_plans_everywhere() {
+    let d = scratch_dir("train-planner");
+    let scenario = womd_scenario(&d);
+    let config = write(
+        &d,
+        "plantf.json",
+        r#"{"model": {"dim": 16, "encoder_depth": 1, "num_heads": 2, "num_modes": 2},
+            "epochs": 2, "batch_size": 4, "sample_every": 3, "val_fraction": 0.0}"#,
+    );
+    let run = |out: &str, extra: &[&str]| {
+        gapsim()
+            .arg("train-planner")
+            .arg("--suite")
+            .arg(&scenario)
+            .arg("--config")
+            .arg(&config)
+            .args(["--torch-threads", "1", "--out"])
+            .arg(d.join(out))
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let straight = run("straight", &[]);
+    assert!(
+        straight.status.success(),
+        "{}",
+        String::from_utf8_lossy(&straight.stderr)
+    );
+    let first = run("resumed", &["--stop-after", "1"]);
+    assert!(
+        first.status.success(),
+        "{}",
+        String::from_utf8_lossy(&first.stderr)
+    );
+    assert!(String::from_utf8_lossy(&first.stdout).contains("resume with --resume"));
+    let refused = run("resumed", &[]);
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("pass --resume"));
+    let rest = run("resumed", &["--resume"]);
+    assert!(
+        rest.status.success(),
+        "{}",
+        String::from_utf8_lossy(&rest.stderr)
+    );
+    let ckpt = d.join("straight/checkpoint.safetensors");
+    let resumed = d.join("resumed/checkpoint.safetensors");
+    assert!(d.join("straight/log.csv").is_file() && d.join("straight/loss_curve.png").is_file());
+    // the weights after the resumed run equal the uninterrupted run's (the header differs
+    // only in timings): compare the files' tensor bytes through the planner
+    let plan = |ckpt: &Path, out: &str| {
+        let o = gapsim()
+            .args(["simulate", "--suite"])
+            .arg(&scenario)
+            .arg("--planner")
+            .arg(format!("plantf:{}", ckpt.display()))
+            .args(["--tracker", "perfect", "--out"])
+            .arg(d.join(out))
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        std::fs::read_to_string(d.join(out).join("scenarios.csv")).unwrap()
+    };
+    assert_eq!(plan(&ckpt, "sim-a"), plan(&resumed, "sim-b"));
+
+    let adapter = gapsim()
+        .arg("train-adapter")
+        .arg("--suite")
+        .arg(&scenario)
+        .arg("--planner")
+        .arg(format!("plantf:{}", ckpt.display()))
+        .args(["--steps", "512", "--num-envs", "4", "--ppo"])
+        .arg(write(
+            &d,
+            "ppo.json",
+            r#"{"num_steps": 64, "num_minibatches": 2, "update_epochs": 1, "hidden": [8]}"#,
+        ))
+        .arg("--out")
+        .arg(d.join("adapter"))
+        .output()
+        .unwrap();
+    assert!(
+        adapter.status.success(),
+        "{}",
+        String::from_utf8_lossy(&adapter.stderr)
+    );
+
+    let bad = gapsim()
+        .args(["simulate", "--suite"])
+        .arg(&scenario)
+        .args(["--planner", "plantf:/nonexistent/plantf.safetensors"])
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(err.contains("/nonexistent/plantf.safetensors"), "{err}");
+}
