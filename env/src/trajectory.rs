@@ -6,6 +6,10 @@
 //! wrapped back to `[-pi, pi)`. Interpolated states carry zero yaw rate, yaw acceleration and
 //! steering rate, like nuPlan's states rebuilt from a split state.
 
+mod window;
+
+pub(crate) use window::{LogSamples, LogWindow, PlanView};
+
 use crate::geometry::{unwrap_angles, wrap_angle, Pose};
 use crate::state::{us_to_s, EgoState};
 use thiserror::Error;
@@ -177,14 +181,12 @@ impl Trajectory {
 
     /// Checks that `time_us` lies within the trajectory.
     pub fn check_covers(&self, time_us: i64) -> Result<(), TrajectoryError> {
-        if self.states.is_empty() || time_us < self.start_us() || time_us > self.end_us() {
-            return Err(TrajectoryError::OutOfRange {
-                time_s: us_to_s(time_us),
-                start_s: us_to_s(self.start_us()),
-                end_s: us_to_s(self.end_us()),
-            });
-        }
-        Ok(())
+        check_covers(
+            !self.states.is_empty(),
+            self.start_us(),
+            self.end_us(),
+            time_us,
+        )
     }
 
     /// Bracket (lo, hi) and the interpolation parameter of `time_us` (scipy interp1d rule).
@@ -198,8 +200,7 @@ impl Trajectory {
 
     #[inline]
     fn lerp(&self, lo: usize, hi: usize, x: f64, y_lo: f64, y_hi: f64) -> f64 {
-        let slope = (y_hi - y_lo) / (self.times[hi] - self.times[lo]);
-        slope * (x - self.times[lo]) + y_lo
+        lerp((self.times[lo], self.times[hi]), x, y_lo, y_hi)
     }
 
     /// The interpolated rear-axle pose at `time_us`.
@@ -213,16 +214,12 @@ impl Trajectory {
     #[inline]
     fn pose_in(&self, lo: usize, hi: usize, x: f64) -> Pose {
         let (a, b) = (&self.states[lo], &self.states[hi]);
-        Pose::new(
-            self.lerp(lo, hi, x, a.x, b.x),
-            self.lerp(lo, hi, x, a.y, b.y),
-            wrap_angle(self.lerp(
-                lo,
-                hi,
-                x,
-                self.unwrapped_heading[lo],
-                self.unwrapped_heading[hi],
-            )),
+        interpolate_pose(
+            [a.x, a.y],
+            [b.x, b.y],
+            (self.times[lo], self.times[hi]),
+            (self.unwrapped_heading[lo], self.unwrapped_heading[hi]),
+            x,
         )
     }
 
@@ -258,6 +255,41 @@ impl Trajectory {
             yaw_accel: 0.0,
         })
     }
+}
+
+/// Checks that `time_us` lies in `[start_us, end_us]` of a trajectory (`nonempty` false: none).
+fn check_covers(
+    nonempty: bool,
+    start_us: i64,
+    end_us: i64,
+    time_us: i64,
+) -> Result<(), TrajectoryError> {
+    if !nonempty || time_us < start_us || time_us > end_us {
+        return Err(TrajectoryError::OutOfRange {
+            time_s: us_to_s(time_us),
+            start_s: us_to_s(start_us),
+            end_s: us_to_s(end_us),
+        });
+    }
+    Ok(())
+}
+
+/// scipy's `interp1d` between `y_lo` at `t.0` and `y_hi` at `t.1`, at `x`.
+#[inline]
+fn lerp(t: (f64, f64), x: f64, y_lo: f64, y_hi: f64) -> f64 {
+    let slope = (y_hi - y_lo) / (t.1 - t.0);
+    slope * (x - t.0) + y_lo
+}
+
+/// The rear-axle pose at `x` between positions `a` and `b` at times `t` with unwrapped
+/// headings `h`: position and heading interpolated linearly, the heading wrapped back.
+#[inline]
+fn interpolate_pose(a: [f64; 2], b: [f64; 2], t: (f64, f64), h: (f64, f64), x: f64) -> Pose {
+    Pose::new(
+        lerp(t, x, a[0], b[0]),
+        lerp(t, x, a[1], b[1]),
+        wrap_angle(lerp(t, x, h.0, h.1)),
+    )
 }
 
 /// A cursor over a trajectory for queries at non-decreasing times (see

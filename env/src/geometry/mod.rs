@@ -49,17 +49,27 @@ pub fn unwrap_angles(angles: &mut [f64]) {
     };
     for a in angles.iter_mut().skip(1) {
         let raw = *a;
-        let d = raw - prev_raw;
-        if d.abs() >= PI {
-            let mut dd = py_mod(d + PI, TAU) - PI;
-            if dd == -PI && d > 0.0 {
-                dd = PI;
-            }
-            correction += dd - d;
+        if let Some(c) = unwrap_jump(prev_raw, raw) {
+            correction += c;
         }
         prev_raw = raw;
         *a = raw + correction;
     }
+}
+
+/// The step [`unwrap_angles`] adds to its running correction at `raw` after `prev_raw`
+/// (both as given, not unwrapped): `None` where the jump is below pi and the correction
+/// stays as it is.
+#[inline]
+pub fn unwrap_jump(prev_raw: f64, raw: f64) -> Option<f64> {
+    let d = raw - prev_raw;
+    (d.abs() >= PI).then(|| {
+        let mut dd = py_mod(d + PI, TAU) - PI;
+        if dd == -PI && d > 0.0 {
+            dd = PI;
+        }
+        dd - d
+    })
 }
 
 /// A pose in SE(2): position and heading (radians).

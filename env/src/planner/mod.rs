@@ -14,6 +14,7 @@ pub use pdm::{PdmClosed, PdmParams, Proposal};
 use crate::scenario::{AgentState, LightState, Scenario};
 use crate::state::EgoState;
 use crate::trajectory::{Trajectory, TrajectoryError};
+use std::ops::Range;
 use thiserror::Error;
 
 /// Entries of the history buffer (t - 2.1 s .. t).
@@ -67,6 +68,14 @@ pub trait Planner: Send {
     fn name(&self) -> &str;
     /// Writes the trajectory for `input` into `out` (a buffer reused across iterations).
     fn plan(&mut self, input: &PlannerInput, out: &mut Trajectory) -> Result<(), PlanError>;
+
+    /// For a planner whose plan is the expert's log itself, whatever the history (log
+    /// replay): its horizon [us]. [`Planner::plan`] then writes exactly the logged ego states
+    /// of [`log_replay_range`] over that horizon, and a caller may sample the log in place
+    /// instead of calling it. `None` (the default): call [`Planner::plan`].
+    fn log_horizon_us(&self) -> Option<i64> {
+        None
+    }
 }
 
 /// Plans a whole batch of episodes in one call (a neural network's forward pass over the
@@ -95,30 +104,54 @@ impl Planner for LogReplay {
 
     fn plan(&mut self, input: &PlannerInput, out: &mut Trajectory) -> Result<(), PlanError> {
         let log = &input.scenario.ego;
-        let now = input.time_us;
-        let end = now + LOG_REPLAY_HORIZON_US;
-        // the current frame's state is at `now`; search from there (same result as a
-        // search of the whole log, without touching it)
-        let lo = if log.get(input.frame).is_some_and(|s| s.time_us == now)
-            && (input.frame == 0 || log[input.frame - 1].time_us < now)
-        {
-            input.frame
-        } else {
-            log.partition_point(|s| s.time_us < now)
-        };
-        // the first state after the horizon: walk from where a uniform log puts it
-        let steps = (LOG_REPLAY_HORIZON_US / input.scenario.dt_us.max(1)) as usize;
-        let mut hi = (lo + steps + 1).min(log.len());
-        while hi > lo && log[hi - 1].time_us > end {
-            hi -= 1;
-        }
-        while hi < log.len() && log[hi].time_us <= end {
-            hi += 1;
-        }
-        out.assign(&log[lo..hi])
+        let range = log_replay_range(
+            log,
+            |s| s.time_us,
+            (input.frame, input.time_us),
+            input.scenario.dt_us,
+            LOG_REPLAY_HORIZON_US,
+        );
+        out.assign(&log[range])
             .map_err(|source| PlanError::Trajectory {
                 planner: self.name().to_owned(),
                 source,
             })
     }
+
+    fn log_horizon_us(&self) -> Option<i64> {
+        Some(LOG_REPLAY_HORIZON_US)
+    }
+}
+
+/// The log-replay plan in a `log` of states at times `time_us`, `dt_us` apart nominally, at
+/// `(frame, now)` (the current frame and its time) over `horizon_us`: the range of the
+/// logged state at `now` and those up to `now + horizon_us`.
+pub fn log_replay_range<T>(
+    log: &[T],
+    time_us: impl Fn(&T) -> i64,
+    (frame, now): (usize, i64),
+    dt_us: i64,
+    horizon_us: i64,
+) -> Range<usize> {
+    let t = |i: usize| time_us(&log[i]);
+    let end = now + horizon_us;
+    // the current frame's state is at `now`; search from there (same result as a
+    // search of the whole log, without touching it)
+    let lo = if log.get(frame).is_some_and(|s| time_us(s) == now)
+        && (frame == 0 || t(frame - 1) < now)
+    {
+        frame
+    } else {
+        log.partition_point(|s| time_us(s) < now)
+    };
+    // the first state after the horizon: walk from where a uniform log puts it
+    let steps = (horizon_us / dt_us.max(1)) as usize;
+    let mut hi = (lo + steps + 1).min(log.len());
+    while hi > lo && t(hi - 1) > end {
+        hi -= 1;
+    }
+    while hi < log.len() && t(hi) <= end {
+        hi += 1;
+    }
+    lo..hi
 }

@@ -18,7 +18,7 @@ use super::{ObservationConfig, RlError};
 use crate::geometry::{wrap_angle, Pose};
 use crate::scenario::Scenario;
 use crate::state::EgoState;
-use crate::trajectory::Trajectory;
+use crate::trajectory::{PlanView, Trajectory};
 
 /// Version of the observation layout; bumped whenever the meaning of a row changes.
 pub const OBSERVATION_VERSION: &str = "gapsim-obs/1";
@@ -83,12 +83,20 @@ pub fn tracking_observation(
         scenario: None,
         ego,
         agents: &[],
-        plan,
+        plan: PlanView::Trajectory(plan),
         now_us,
         prev_action,
     };
-    write_observation(config, &input, out);
+    write_observation(config, &input, plan_offsets_us(config), out);
     Ok(())
+}
+
+/// The plan times of `config` as offsets from now [us], as the observation rounds them.
+pub(crate) fn plan_offsets_us(config: &ObservationConfig) -> impl Iterator<Item = i64> + '_ {
+    config
+        .plan_times_s
+        .iter()
+        .map(|&t| (t * 1e6).round() as i64)
 }
 
 /// Everything an observation is computed from.
@@ -97,15 +105,17 @@ pub(crate) struct ObservationInput<'a> {
     pub scenario: Option<&'a Scenario>,
     pub ego: &'a EgoState,
     pub agents: &'a [crate::scenario::AgentState],
-    pub plan: &'a Trajectory,
+    pub plan: PlanView<'a>,
     pub now_us: i64,
     pub prev_action: [f64; 2],
 }
 
-/// Writes the observation row for `input` into `out` (`observation_size(config)` long).
+/// Writes the observation row for `input` into `out` (`observation_size(config)` long);
+/// `plan_offsets_us` are [`plan_offsets_us`] of `config`.
 pub(crate) fn write_observation(
     config: &ObservationConfig,
     input: &ObservationInput,
+    plan_offsets_us: impl Iterator<Item = i64>,
     out: &mut [f32],
 ) {
     debug_assert_eq!(out.len(), observation_size(config));
@@ -116,8 +126,8 @@ pub(crate) fn write_observation(
     let (sin, cos) = ego.heading.sin_cos();
     let mut sampler = input.plan.sampler();
     let mut last = i64::MIN;
-    for &t in &config.plan_times_s {
-        let time = (input.now_us + (t * 1e6).round() as i64).clamp(start, end);
+    for offset in plan_offsets_us {
+        let time = (input.now_us + offset).clamp(start, end);
         if time < last {
             sampler = input.plan.sampler();
         }

@@ -2,7 +2,7 @@
 //! in parallel with rayon (each env's work depends only on its own state and seeded
 //! generator, so results do not depend on the thread count).
 
-use super::observation::{write_observation, ObservationInput};
+use super::observation::{plan_offsets_us, write_observation, ObservationInput};
 use super::{
     observation_layout, observation_size, AutoresetMode, DoneReason, EnvConfig, EpisodeOrder,
     EpisodeStats, RewardTerms, RlError, StepView, VectorEnv, REWARD_TERMS,
@@ -11,14 +11,15 @@ use crate::dynamics::{Actuator, Command, MotionModel, VehicleModel};
 use crate::geometry::{wrap_angle, OrientedBox, Pose};
 use crate::metrics::closed_loop_score;
 use crate::planner::{BatchPlanner, LogReplay, Planner, PlannerInput};
-use crate::scenario::{AgentKind, AgentState, Scenario};
-use crate::sim::{Episode, SimMode};
+use crate::scenario::{AgentKind, Scenario};
+use crate::sim::{Episode, SharedLog, SimMode};
 use crate::state::{us_to_s, EgoState};
 use crate::trajectory::Trajectory;
 use crate::vehicle::VehicleParameters;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
 /// Builds the planner of an episode on a scenario (called at every episode start, since
@@ -65,17 +66,28 @@ const START_ATTEMPTS: usize = 16;
 const STOPPED_SPEED: f64 = 0.05;
 /// A track whose centre is more than this far off the ego heading hits it from behind.
 const BEHIND_ANGLE: f64 = 150.0 * std::f64::consts::PI / 180.0;
+/// Relative slack on the collision pre-check's bound, so that its rounding cannot put it
+/// below the exact reach.
+const SLACK: f64 = 1.0 + 1e-6;
 
 /// The environment-wide state every env reads.
 struct Shared<'a> {
     scenarios: &'a [Scenario],
+    /// The scenarios' logs for reading in place.
+    shared_logs: &'a [Arc<SharedLog>],
     config: &'a EnvConfig,
     model: &'a VehicleModel,
     factory: Option<&'a PlannerFactory>,
     num_envs: usize,
     vehicle: VehicleParameters,
+    /// Half the ego box's diagonal [m].
+    ego_radius: f64,
+    /// `config.observation.plan_times_s` as offsets [us].
+    plan_offsets_us: &'a [i64],
     /// This pass is a reset: only envs marked `force_reset` start over, the others idle.
     resetting: bool,
+    /// Set when an env's step fails (its `error`).
+    failed: AtomicBool,
 }
 
 /// One env: its episode and the bookkeeping of the episode in progress.
@@ -93,18 +105,29 @@ struct Slot {
     needs_reset: bool,
     force_reset: bool,
     awaiting_plan: bool,
-    // outputs of the last step
-    reward: f64,
-    terms: RewardTerms,
-    terminated: bool,
-    truncated: bool,
+    // outputs of the last step beside the env's rows
     finished: Option<EpisodeStats>,
     error: Option<RlError>,
 }
 
+/// One env's rows of the step's outputs.
+struct EnvOutput<'a> {
+    obs: &'a mut [f32],
+    final_obs: &'a mut [f32],
+    reward: &'a mut f32,
+    terms: &'a mut [f32],
+    terminated: &'a mut bool,
+    truncated: &'a mut bool,
+}
+
 impl Slot {
     fn new(config: &EnvConfig, scenarios: &[Scenario]) -> Result<Self, RlError> {
-        let agents = scenarios.iter().map(|s| s.agents.len()).max().unwrap_or(0);
+        // rows of agents are copied only when simulated (log agents are read in place)
+        let agents = if config.reactive_agents {
+            scenarios.iter().map(|s| s.agents.len()).max().unwrap_or(0)
+        } else {
+            0
+        };
         let lights = scenarios
             .iter()
             .map(|s| s.traffic_lights.len())
@@ -127,10 +150,6 @@ impl Slot {
             needs_reset: true,
             force_reset: false,
             awaiting_plan: false,
-            reward: 0.0,
-            terms: RewardTerms::default(),
-            terminated: false,
-            truncated: false,
             finished: None,
             error: None,
         })
@@ -207,15 +226,16 @@ impl Slot {
             SimMode::ClosedLoopNonReactive
         };
         let record = config.episode_metrics && start == 0;
+        let shared = &sh.shared_logs[self.scenario];
         self.episode
-            .reset(scenario, mode, start, ego, record)
+            .reset_with_shared_log(scenario, shared, mode, start, ego, record)
             .map_err(|e| e.to_string())?;
         self.actuator.reset(self.episode.ego());
         match sh.factory {
             Some(factory) => {
                 let planner = self.planner.insert(factory(scenario));
                 self.episode
-                    .plan(scenario, planner.as_mut())
+                    .plan_windowed(scenario, planner.as_mut())
                     .map_err(|e| e.to_string())?;
                 self.awaiting_plan = false;
             }
@@ -224,41 +244,44 @@ impl Slot {
         Ok(())
     }
 
-    /// One step of this env under `command` (normalised action `u`), writing the new
-    /// observation (per-episode planners) and the final one where the episode ends.
-    fn step(
+    /// One step of this env under `command` (normalised action `u`), writing its outputs:
+    /// the new observation (per-episode planners) and the final one where the episode ends.
+    fn step(&mut self, env: usize, sh: &Shared, (command, u): (Command, [f64; 2]), out: EnvOutput) {
+        self.finished = None;
+        self.error = None;
+        *out.reward = 0.0;
+        out.terms.fill(0.0);
+        *out.terminated = false;
+        *out.truncated = false;
+        if let Err(e) = self.try_step(env, sh, (command, u), out) {
+            self.error = Some(e);
+            sh.failed.store(true, Ordering::Relaxed);
+        }
+    }
+
+    fn try_step(
         &mut self,
         env: usize,
         sh: &Shared,
         (command, u): (Command, [f64; 2]),
-        obs: &mut [f32],
-        final_obs: &mut [f32],
-    ) {
-        self.finished = None;
-        self.error = None;
-        self.reward = 0.0;
-        self.terms = RewardTerms::default();
-        self.terminated = false;
-        self.truncated = false;
+        out: EnvOutput,
+    ) -> Result<(), RlError> {
         if sh.resetting && !self.force_reset {
-            return;
+            return Ok(());
         }
         if sh.resetting || self.needs_reset {
             self.force_reset = false;
-            if let Err(e) = self.start(env, sh) {
-                self.error = Some(e);
-                return;
-            }
+            self.start(env, sh)?;
             if !self.awaiting_plan {
-                self.observe(sh, obs);
+                self.observe(sh, out.obs);
             }
-            return;
+            return Ok(());
         }
-        let mut done = self.act(sh, command, u);
+        let mut done = self.act(sh, command, u, &mut *out.reward, &mut *out.terms);
         if done.is_none() {
             if let Some(planner) = self.planner.as_mut() {
                 let scenario = &sh.scenarios[self.scenario];
-                if let Err(e) = self.episode.plan(scenario, planner.as_mut()) {
+                if let Err(e) = self.episode.plan_windowed(scenario, planner.as_mut()) {
                     done = Some((DoneReason::Failure, Some(e.to_string())));
                 }
             } else {
@@ -267,14 +290,14 @@ impl Slot {
         }
         let Some((reason, error)) = done else {
             if !self.awaiting_plan {
-                self.observe(sh, obs);
+                self.observe(sh, out.obs);
             }
-            return;
+            return Ok(());
         };
         // the final observation: the new state against the last plan
-        self.observe(sh, final_obs);
-        self.terminated = reason.is_termination();
-        self.truncated = !self.terminated;
+        self.observe(sh, out.final_obs);
+        *out.terminated = reason.is_termination();
+        *out.truncated = !*out.terminated;
         let scenario = self.scenario_of(sh);
         let cls = (sh.config.episode_metrics
             && reason == DoneReason::EndOfScenario
@@ -294,15 +317,17 @@ impl Slot {
         });
         match sh.config.autoreset {
             AutoresetMode::NextStep => {
-                obs.copy_from_slice(final_obs);
+                out.obs.copy_from_slice(out.final_obs);
                 self.needs_reset = true;
             }
-            AutoresetMode::SameStep => match self.start(env, sh) {
-                Ok(()) if !self.awaiting_plan => self.observe(sh, obs),
-                Ok(()) => {}
-                Err(e) => self.error = Some(e),
-            },
+            AutoresetMode::SameStep => {
+                self.start(env, sh)?;
+                if !self.awaiting_plan {
+                    self.observe(sh, out.obs);
+                }
+            }
         }
+        Ok(())
     }
 
     /// Applies the command, advances the episode and scores the step; returns why the
@@ -312,13 +337,15 @@ impl Slot {
         sh: &Shared,
         command: Command,
         u: [f64; 2],
+        reward: &mut f32,
+        terms: &mut [f32],
     ) -> Option<(DoneReason, Option<String>)> {
         let scenario = &sh.scenarios[self.scenario];
         let (now, next) = self.episode.step_times(scenario);
         let prev = *self.episode.ego();
         let applied = self.actuator.apply(command);
         let state = sh.model.propagate(&prev, applied, next - now);
-        let target = self.episode.trajectory().pose_at(next);
+        let target = self.episode.plan_view().pose_at(next);
         if let Err(e) = self.episode.advance(scenario, state) {
             return Some((DoneReason::Failure, Some(e.to_string())));
         }
@@ -327,7 +354,7 @@ impl Slot {
             Err(e) => return Some((DoneReason::Failure, Some(e.to_string()))),
         };
         let config = sh.config;
-        self.terms = RewardTerms::compute(
+        let step_terms = RewardTerms::compute(
             &config.reward,
             deviation,
             u,
@@ -336,19 +363,19 @@ impl Slot {
             prev.ax,
             us_to_s(next - now),
         );
-        self.reward = self.terms.total();
-        self.episode_return += self.reward;
-        for (sum, t) in self.term_sums.iter_mut().zip(self.terms.0) {
+        let total = step_terms.total();
+        *reward = total as f32;
+        self.episode_return += total;
+        for ((sum, out), t) in self.term_sums.iter_mut().zip(terms).zip(step_terms.0) {
             *sum += t;
+            *out = t as f32;
         }
         self.length += 1;
         self.prev_action = u;
         let t = &config.termination;
         if t.max_deviation_m.is_some_and(|d| deviation > d) {
             Some((DoneReason::Deviation, None))
-        } else if t.collision
-            && at_fault_collision(&state, self.episode.agents(), scenario, &sh.vehicle)
-        {
+        } else if t.collision && at_fault_collision(&state, &self.episode, scenario, sh) {
             Some((DoneReason::Collision, None))
         } else if t.off_road && off_road(&state, scenario, &sh.vehicle, t.off_road_margin_m) {
             Some((DoneReason::OffRoad, None))
@@ -365,35 +392,49 @@ impl Slot {
             scenario: Some(scenario),
             ego: self.episode.ego(),
             agents: self.episode.agents(),
-            plan: self.episode.trajectory(),
-            now_us: scenario.ego[self.episode.frame()].time_us,
+            plan: self.episode.plan_view(),
+            now_us: self.episode.now_us(scenario),
             prev_action: self.prev_action,
         };
-        write_observation(&sh.config.observation, &input, out);
+        let offsets = sh.plan_offsets_us.iter().copied();
+        write_observation(&sh.config.observation, &input, offsets, out);
     }
 }
 
-/// Whether the ego (at `state`) touches an agent in one of nuPlan's at-fault classes
-/// (the ego moving and: a stopped track, or a contact that is not from behind).
+/// Whether the ego (at `state`) touches an agent of `episode` in one of nuPlan's at-fault
+/// classes (the ego moving and: a stopped track, or a contact that is not from behind).
 fn at_fault_collision(
     state: &EgoState,
-    agents: &[AgentState],
+    episode: &Episode,
     scenario: &Scenario,
-    vehicle: &VehicleParameters,
+    sh: &Shared,
 ) -> bool {
     if state.speed() <= STOPPED_SPEED {
         return false;
     }
+    let vehicle = &sh.vehicle;
     let center = state.center(vehicle.rear_axle_to_center);
     let ego = OrientedBox::new(center, vehicle.length(), vehicle.width);
-    let ego_radius = 0.5 * vehicle.length().hypot(vehicle.width);
-    for (a, track) in agents.iter().zip(&scenario.agents) {
-        if !a.valid {
+    let agents = episode.agents();
+    // the agents' positions, compactly where the episode has them (absent agents far away)
+    let positions = episode.agent_positions();
+    let position = |i: usize| match positions {
+        Some(p) => p[i],
+        None if agents[i].valid => [agents[i].x, agents[i].y],
+        None => [f64::INFINITY; 2],
+    };
+    for (i, track) in scenario.agents.iter().enumerate().take(agents.len()) {
+        let [x, y] = position(i);
+        let (dx, dy) = (x - center.x, y - center.y);
+        let d2 = dx * dx + dy * dy;
+        // |l| + |w| bounds the diagonal: beyond that bound, beyond reach (no hypot)
+        let bound = sh.ego_radius + 0.5 * (track.length.abs() + track.width.abs()) * SLACK;
+        if d2 > bound * bound {
             continue;
         }
-        let reach = ego_radius + 0.5 * track.length.hypot(track.width);
-        let (dx, dy) = (a.x - center.x, a.y - center.y);
-        if dx * dx + dy * dy > reach * reach {
+        let a = &agents[i];
+        let reach = sh.ego_radius + 0.5 * track.length.hypot(track.width);
+        if !a.valid || d2 > reach * reach {
             continue;
         }
         let other = OrientedBox::new(Pose::new(a.x, a.y, a.heading), track.length, track.width);
@@ -429,11 +470,13 @@ fn off_road(
 /// The vectorized tracking environment (see the module docs of [`crate::rl`]).
 pub struct VecEnv {
     scenarios: Arc<[Scenario]>,
+    shared_logs: Vec<Arc<SharedLog>>,
     config: EnvConfig,
     model: VehicleModel,
     planner: EnvPlanner,
     slots: Vec<Slot>,
     obs_size: usize,
+    plan_offsets_us: Vec<i64>,
     commands: Vec<(Command, [f64; 2])>,
     obs: Vec<f32>,
     final_obs: Vec<f32>,
@@ -471,12 +514,19 @@ impl VecEnv {
         let slots = (0..num_envs)
             .map(|_| Slot::new(&config, &scenarios))
             .collect::<Result<Vec<_>, _>>()?;
+        // log agents read their states in place (IDM agents are simulated)
+        let shared_logs = scenarios
+            .iter()
+            .map(|s| Arc::new(SharedLog::new(s, !config.reactive_agents)))
+            .collect();
         Ok(Self {
             scenarios,
+            shared_logs,
             model,
             planner,
             slots,
             obs_size,
+            plan_offsets_us: plan_offsets_us(&config.observation).collect(),
             commands: vec![(Command::default(), [0.0; 2]); num_envs],
             obs: vec![0.0; num_envs * obs_size],
             final_obs: vec![0.0; num_envs * obs_size],
@@ -505,9 +555,14 @@ impl VecEnv {
         &self.scenarios
     }
 
-    /// The episode of env `env` (its ego, agents, current plan).
+    /// The episode of env `env` (its ego, agents, current plan). Stepping samples a
+    /// log-replay plan from the log in place; the first call after a step builds it as the
+    /// episode's trajectory (an allocation).
     pub fn episode(&self, env: usize) -> &Episode {
-        &self.slots[env].episode
+        let slot = &self.slots[env];
+        slot.episode
+            .materialize_plan(&self.scenarios[slot.scenario]);
+        &slot.episode
     }
 
     /// The index of the scenario env `env` is running.
@@ -592,75 +647,97 @@ impl VecEnv {
     fn run_step(&mut self, resetting: bool) -> Result<(), RlError> {
         let Self {
             scenarios,
+            shared_logs,
             config,
             model,
             planner,
             slots,
             obs_size,
+            plan_offsets_us,
             commands,
             obs,
             final_obs,
+            reward,
+            terminated,
+            truncated,
+            terms,
+            finished,
             ..
         } = self;
         let (factory, batch) = match planner {
             EnvPlanner::PerEpisode(f) => (Some(&*f), None),
             EnvPlanner::Batched(b) => (None, Some(b)),
         };
+        let vehicle = VehicleParameters::pacifica();
         let sh = Shared {
             scenarios,
+            shared_logs,
             config,
             model,
             factory,
             num_envs: slots.len(),
-            vehicle: VehicleParameters::pacifica(),
+            ego_radius: 0.5 * vehicle.length().hypot(vehicle.width),
+            vehicle,
+            plan_offsets_us,
             resetting,
+            failed: AtomicBool::new(false),
         };
         let d = *obs_size;
-        let work = |(i, (((slot, &c), o), f)): WorkItem| slot.step(i, &sh, c, o, f);
+        let work = |(i, (((slot, &c), (o, f)), ((r, t), (te, tr)))): WorkItem| {
+            let out = EnvOutput {
+                obs: o,
+                final_obs: f,
+                reward: r,
+                terms: t,
+                terminated: te,
+                truncated: tr,
+            };
+            slot.step(i, &sh, c, out);
+        };
         if slots.len() < PARALLEL_MIN_ENVS {
             slots
                 .iter_mut()
                 .zip(commands.iter())
-                .zip(obs.chunks_mut(d))
-                .zip(final_obs.chunks_mut(d))
+                .zip(obs.chunks_mut(d).zip(final_obs.chunks_mut(d)))
+                .zip(
+                    reward
+                        .iter_mut()
+                        .zip(terms.chunks_mut(REWARD_TERMS))
+                        .zip(terminated.iter_mut().zip(truncated.iter_mut())),
+                )
                 .enumerate()
                 .for_each(work);
         } else {
             slots
                 .par_iter_mut()
                 .zip(commands.par_iter())
-                .zip(obs.par_chunks_mut(d))
-                .zip(final_obs.par_chunks_mut(d))
+                .zip(obs.par_chunks_mut(d).zip(final_obs.par_chunks_mut(d)))
+                .zip(
+                    reward
+                        .par_iter_mut()
+                        .zip(terms.par_chunks_mut(REWARD_TERMS))
+                        .zip(terminated.par_iter_mut().zip(truncated.par_iter_mut())),
+                )
                 .enumerate()
                 .with_min_len(ENVS_PER_TASK)
                 .for_each(work);
         }
-        if let Some(e) = slots.iter_mut().find_map(|s| s.error.take()) {
-            return Err(e);
+        if sh.failed.load(Ordering::Relaxed) {
+            if let Some(e) = slots.iter_mut().find_map(|s| s.error.take()) {
+                return Err(e);
+            }
         }
         if let Some(batch) = batch {
             plan_batch(batch.as_mut(), slots, &sh, obs, d)?;
         }
-        self.gather();
-        Ok(())
-    }
-
-    fn gather(&mut self) {
-        self.finished.clear();
-        for (i, slot) in self.slots.iter_mut().enumerate() {
-            self.reward[i] = slot.reward as f32;
-            self.terminated[i] = slot.terminated;
-            self.truncated[i] = slot.truncated;
-            for (t, v) in self.terms[i * REWARD_TERMS..(i + 1) * REWARD_TERMS]
-                .iter_mut()
-                .zip(slot.terms.0)
-            {
-                *t = v as f32;
-            }
-            if let Some(s) = slot.finished.take() {
-                self.finished.push(s);
+        // the episodes that ended, in env order
+        finished.clear();
+        for (i, slot) in slots.iter_mut().enumerate() {
+            if terminated[i] || truncated[i] {
+                finished.extend(slot.finished.take());
             }
         }
+        Ok(())
     }
 
     fn view(&self) -> StepView<'_> {
@@ -675,12 +752,16 @@ impl VecEnv {
     }
 }
 
-/// One env's share of a step: index, slot, command, observation row, final-observation row.
+/// One env's share of a step: index, slot, command, observation and final-observation
+/// rows, reward, reward-term row, termination and truncation flags.
 type WorkItem<'a> = (
     usize,
     (
-        ((&'a mut Slot, &'a (Command, [f64; 2])), &'a mut [f32]),
-        &'a mut [f32],
+        (
+            (&'a mut Slot, &'a (Command, [f64; 2])),
+            (&'a mut [f32], &'a mut [f32]),
+        ),
+        ((&'a mut f32, &'a mut [f32]), (&'a mut bool, &'a mut bool)),
     ),
 );
 

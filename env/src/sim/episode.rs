@@ -7,13 +7,20 @@
 //! the agents and appends to the history. The history buffer the planner sees is a window of
 //! the last [`HISTORY_ENTRIES`] entries kept in reused storage, so stepping allocates
 //! nothing once warm (with log-replay agents); the full run is recorded only when asked.
+//!
+//! The RL environment steps many episodes at once, where copying logs would dominate a
+//! step. It gives each episode the scenario's [`SharedLog`]
+//! (`Episode::reset_with_shared_log`): log agents then read their states and history from
+//! it in place, and `Episode::plan_windowed` keeps a log-replay plan as its window of the
+//! ego log ([`LogWindow`]), sampled in place, instead of a copy.
 
-use super::{AgentInfo, SimError, SimMode, SimulationHistory};
+use super::{AgentInfo, SharedLog, SimError, SimMode, SimulationHistory};
 use crate::agents::{IdmAgents, IdmParams};
-use crate::planner::{Planner, PlannerInput, HISTORY_ENTRIES};
+use crate::planner::{log_replay_range, Planner, PlannerInput, HISTORY_ENTRIES};
 use crate::scenario::{AgentState, LightState, Scenario};
 use crate::state::{us_to_s, EgoState};
-use crate::trajectory::Trajectory;
+use crate::trajectory::{LogWindow, PlanView, Trajectory};
+use std::sync::{Arc, OnceLock};
 
 /// Rows the history window holds before it slides back (twice the planner's window).
 const WINDOW_CAPACITY: usize = 2 * HISTORY_ENTRIES;
@@ -35,12 +42,20 @@ pub struct Episode {
     k: usize,
     ego: EgoState,
     ego_window: Vec<EgoState>,
-    /// Rows `..rows` are the window, oldest first; rows beyond keep their capacity.
+    /// Rows `..rows` are the window, oldest first; rows beyond keep their capacity (unused
+    /// where the agents are read in place, see `in_place_agents`).
     agent_window: Vec<Vec<AgentState>>,
     rows: usize,
+    /// The scenario's logs for reading in place (see `reset_with_shared_log`).
+    shared: Option<Arc<SharedLog>>,
     idm: Option<IdmAgents>,
     lights: Vec<(u32, LightState)>,
     trajectory: Trajectory,
+    /// The plan is `window` of the ego log, not `trajectory` (see `plan_windowed`).
+    windowed: bool,
+    window: LogWindow,
+    /// `window` as a trajectory, built on demand (see `materialize_plan`).
+    materialized: OnceLock<Trajectory>,
     planned: bool,
     recording: Option<Recording>,
 }
@@ -77,6 +92,40 @@ impl Episode {
         ego: Option<EgoState>,
         record: bool,
     ) -> Result<(), SimError> {
+        self.shared = None;
+        self.start_over(scenario, mode, start, ego, record)
+    }
+
+    /// [`Episode::reset`] with `shared`, the shared logs of `scenario`: log agents (given
+    /// the agents' log) read their states from it in place, and [`Episode::plan_windowed`]
+    /// samples log-replay plans from it; stepping then copies neither.
+    pub(crate) fn reset_with_shared_log(
+        &mut self,
+        scenario: &Scenario,
+        shared: &Arc<SharedLog>,
+        mode: SimMode,
+        start: usize,
+        ego: Option<EgoState>,
+        record: bool,
+    ) -> Result<(), SimError> {
+        debug_assert!(shared.fits(scenario), "the shared log of another scenario");
+        match &self.shared {
+            // the same scenario's: keep it (no reference count traffic)
+            Some(held) if Arc::ptr_eq(held, shared) => {}
+            _ => self.shared = Some(shared.clone()),
+        }
+        self.start_over(scenario, mode, start, ego, record)
+    }
+
+    fn start_over(
+        &mut self,
+        scenario: &Scenario,
+        mode: SimMode,
+        start: usize,
+        ego: Option<EgoState>,
+        record: bool,
+    ) -> Result<(), SimError> {
+        self.windowed = false;
         let first = scenario.history_frames;
         let n = scenario.iterations;
         if first + n >= scenario.frames() {
@@ -100,12 +149,14 @@ impl Episode {
         if let Some(last) = self.ego_window.last_mut() {
             *last = self.ego;
         }
-        self.rows = 0;
-        for f in h0..=frame {
-            self.push_log_row(scenario, f);
-        }
         self.idm = (mode == SimMode::ClosedLoopReactive)
             .then(|| IdmAgents::new(scenario, frame, &self.ego, IdmParams::default()));
+        self.rows = 0;
+        if self.in_place_agents().is_none() {
+            for f in h0..=frame {
+                self.push_log_row(scenario, f);
+            }
+        }
         if let Some(idm) = &self.idm {
             // the first iteration sees the snapped IDM vehicles
             idm.row(scenario, frame, &mut self.agent_window[self.rows - 1]);
@@ -119,7 +170,7 @@ impl Episode {
         );
         self.recording = record.then(|| Recording {
             ego: vec![self.ego],
-            agents: vec![self.agent_window[self.rows - 1].clone()],
+            agents: vec![self.agents().to_vec()],
             plans: Vec::new(),
         });
         Ok(())
@@ -157,18 +208,85 @@ impl Episode {
 
     /// The agents' current states (one per scenario agent, `valid = false` where absent).
     pub fn agents(&self) -> &[AgentState] {
-        &self.agent_window[self.rows - 1]
+        match self.in_place_agents() {
+            Some(log) => log.agents(self.frame()),
+            None => &self.agent_window[self.rows - 1],
+        }
     }
 
-    /// The current trajectory (the plan of the current iteration once [`Episode::plan`] ran).
+    /// The agents' current positions (`[x, y]`, infinite for absent agents) where they are
+    /// read in place (see [`Episode::reset_with_shared_log`]): the same values as
+    /// [`Episode::agents`]', compactly.
+    pub(crate) fn agent_positions(&self) -> Option<&[[f64; 2]]> {
+        self.in_place_agents()
+            .map(|log| log.agent_positions(self.frame()))
+    }
+
+    /// The shared log whose agent rows this episode's agents read in place: log agents
+    /// given the agents' log.
+    fn in_place_agents(&self) -> Option<&SharedLog> {
+        in_place_agents(&self.shared, &self.idm)
+    }
+
+    /// The current trajectory (the plan of the current iteration once [`Episode::plan`] ran;
+    /// of an episode of the RL environment, once `VecEnv::episode` lent it).
     pub fn trajectory(&self) -> &Trajectory {
-        &self.trajectory
+        match self.materialized.get() {
+            Some(t) if self.windowed => t,
+            _ => {
+                debug_assert!(!self.windowed, "a windowed plan is materialized first");
+                &self.trajectory
+            }
+        }
+    }
+
+    /// The current plan, as the RL environment samples it.
+    pub(crate) fn plan_view(&self) -> PlanView<'_> {
+        match &self.shared {
+            Some(log) if self.windowed => PlanView::Window(self.window.view(log.ego())),
+            _ => PlanView::Trajectory(&self.trajectory),
+        }
+    }
+
+    /// Builds the trajectory of a windowed plan (see [`Episode::plan_windowed`]) for
+    /// [`Episode::trajectory`], once per plan (this allocates).
+    pub(crate) fn materialize_plan(&self, scenario: &Scenario) {
+        if self.windowed {
+            self.materialized
+                .get_or_init(|| self.plan_trajectory(scenario));
+        }
+    }
+
+    /// The current plan as a trajectory of its own.
+    fn plan_trajectory(&self, scenario: &Scenario) -> Trajectory {
+        if self.windowed {
+            Trajectory::new(scenario.ego[self.window.range()].to_vec())
+                .expect("a window is set only where the log is a valid trajectory")
+        } else {
+            self.trajectory.clone()
+        }
     }
 
     /// The log times of the current and the next iteration [us].
     pub fn step_times(&self, scenario: &Scenario) -> (i64, i64) {
         let frame = self.frame();
-        (scenario.ego[frame].time_us, scenario.ego[frame + 1].time_us)
+        (
+            self.log_time_us(scenario, frame),
+            self.log_time_us(scenario, frame + 1),
+        )
+    }
+
+    /// The log time of the current iteration [us].
+    pub(crate) fn now_us(&self, scenario: &Scenario) -> i64 {
+        self.log_time_us(scenario, self.frame())
+    }
+
+    /// The log time of `frame` [us], read where the plan reads it.
+    fn log_time_us(&self, scenario: &Scenario, frame: usize) -> i64 {
+        match &self.shared {
+            Some(log) => log.ego().time_us(frame),
+            None => scenario.ego[frame].time_us,
+        }
     }
 
     /// Time of the current iteration from iteration 0 [s].
@@ -183,15 +301,20 @@ impl Episode {
         &'a mut self,
         scenario: &'a Scenario,
     ) -> (PlannerInput<'a>, &'a mut Trajectory) {
+        self.windowed = false;
+        let frame = self.first + self.k;
         let from = self.ego_window.len().saturating_sub(HISTORY_ENTRIES);
-        let rows_from = self.rows.saturating_sub(HISTORY_ENTRIES);
+        let agent_history = match in_place_agents(&self.shared, &self.idm) {
+            Some(log) => log.agent_rows((frame + 1).saturating_sub(HISTORY_ENTRIES)..=frame),
+            None => &self.agent_window[self.rows.saturating_sub(HISTORY_ENTRIES)..self.rows],
+        };
         let input = PlannerInput {
             iteration: self.k,
-            time_us: scenario.ego[self.first + self.k].time_us,
+            time_us: scenario.ego[frame].time_us,
             scenario,
-            frame: self.first + self.k,
+            frame,
             ego_history: &self.ego_window[from..],
-            agent_history: &self.agent_window[rows_from..self.rows],
+            agent_history,
             traffic_lights: &self.lights,
         };
         (input, &mut self.trajectory)
@@ -209,20 +332,52 @@ impl Episode {
         self.accept_plan(scenario)
     }
 
+    /// Plans like [`Episode::plan`], except that a log-replay plan
+    /// ([`Planner::log_horizon_us`]) of an episode reset with a shared log is not copied: the
+    /// episode keeps its window of the log and samples it in place ([`Episode::plan_view`]);
+    /// [`Episode::trajectory`] holds it once [`Episode::materialize_plan`] built it.
+    pub(crate) fn plan_windowed(
+        &mut self,
+        scenario: &Scenario,
+        planner: &mut dyn Planner,
+    ) -> Result<(), SimError> {
+        if let (Some(log), Some(horizon)) = (&self.shared, planner.log_horizon_us()) {
+            let (ego, frame) = (log.ego(), self.frame());
+            let now = ego.time_us(frame);
+            let range = log_replay_range(
+                ego.samples(),
+                |s| s.time_us(),
+                (frame, now),
+                scenario.dt_us,
+                horizon,
+            );
+            if self.window.set(ego, range) {
+                self.windowed = true;
+                self.materialized.take();
+                return self.accept_plan(scenario);
+            }
+        }
+        // not a window, or not a valid trajectory: the planner plans (and reports)
+        self.plan(scenario, planner)
+    }
+
     /// Checks the trajectory written through [`Episode::planner_io`] (it must cover the
     /// current and the next iteration's times) and records it.
     pub fn accept_plan(&mut self, scenario: &Scenario) -> Result<(), SimError> {
         let (now, next) = self.step_times(scenario);
-        self.trajectory
-            .check_covers(now)
-            .and_then(|_| self.trajectory.check_covers(next))
+        let plan = self.plan_view();
+        plan.check_covers(now)
+            .and_then(|_| plan.check_covers(next))
             .map_err(|e| SimError::Control {
                 iteration: self.k,
                 time_s: self.time_s(scenario),
                 source: e.into(),
             })?;
-        if let Some(r) = &mut self.recording {
-            r.plans.push(self.trajectory.clone());
+        if self.recording.is_some() {
+            let plan = self.plan_trajectory(scenario);
+            if let Some(r) = &mut self.recording {
+                r.plans.push(plan);
+            }
         }
         self.planned = true;
         Ok(())
@@ -252,7 +407,7 @@ impl Episode {
             if let Some(idm) = &self.idm {
                 idm.row(scenario, frame + 1, &mut self.agent_window[row]);
             }
-        } else {
+        } else if self.in_place_agents().is_none() {
             self.push_log_row(scenario, frame + 1);
         }
         self.k += 1;
@@ -261,9 +416,12 @@ impl Episode {
         for (slot, t) in self.lights.iter_mut().zip(&scenario.traffic_lights) {
             slot.1 = t.states[frame];
         }
-        if let Some(r) = &mut self.recording {
-            r.ego.push(next);
-            r.agents.push(self.agent_window[self.rows - 1].clone());
+        if self.recording.is_some() {
+            let agents = self.agents().to_vec();
+            if let Some(r) = &mut self.recording {
+                r.ego.push(next);
+                r.agents.push(agents);
+            }
         }
         Ok(())
     }
@@ -317,6 +475,16 @@ impl Episode {
             plans: r.plans,
         })
     }
+}
+
+/// The shared log whose agent rows log agents (no `idm`) read in place, if it holds them.
+fn in_place_agents<'a>(
+    shared: &'a Option<Arc<SharedLog>>,
+    idm: &Option<IdmAgents>,
+) -> Option<&'a SharedLog> {
+    shared
+        .as_deref()
+        .filter(|log| idm.is_none() && log.has_agents())
 }
 
 fn agent_info(scenario: &Scenario) -> Vec<AgentInfo> {

@@ -8,10 +8,12 @@
 mod episode;
 mod history;
 mod runner;
+mod shared_log;
 
 pub use episode::Episode;
 pub use history::{AgentInfo, SimulationHistory};
 pub use runner::{run_batch, run_batch_lockstep};
+pub(crate) use shared_log::SharedLog;
 
 use crate::planner::{PlanError, Planner};
 use crate::scenario::Scenario;
