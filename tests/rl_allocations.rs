@@ -1,8 +1,9 @@
 //! The vectorized environment's step allocates nothing once warm, resets included (log
 //! replay planner, log agents, no recording). Counted with a global allocator wrapper; this
 //! file holds a single test so that nothing else allocates concurrently. Fewer than 16
-//! envs step on the calling thread, so rayon's own bookkeeping is not counted here
-//! (`gapsim bench env` reports the count with rayon).
+//! envs step on the calling thread; 64 envs step on a rayon pool of 2 threads, called from
+//! one of its workers (from outside a pool, rayon's global job queue allocates a block
+//! every 63 calls, which is rayon's and is not counted here).
 
 use gapsim::env::rl::{
     AutoresetMode, EnvConfig, EnvPlanner, ObservationConfig, Perturbation, TerminationConfig,
@@ -46,22 +47,37 @@ fn env_step_allocates_nothing_after_warm_up() {
             },
             ..EnvConfig::default()
         };
-        let mut env = VecEnv::new(suite.clone(), EnvPlanner::log_replay(), 4, config).unwrap();
-        env.reset(0).unwrap();
-        let actions = [0.4f32, 0.1, -0.3, 0.0, 0.0, -0.2, 1.0, 1.0];
-        let mut episodes = 0;
-        for _ in 0..100 {
-            episodes += env.step(&actions).unwrap().finished.len();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap();
+        for num_envs in [4, 64] {
+            let mut env = VecEnv::new(
+                suite.clone(),
+                EnvPlanner::log_replay(),
+                num_envs,
+                config.clone(),
+            )
+            .unwrap();
+            env.reset(0).unwrap();
+            let pattern = [0.4f32, 0.1, -0.3, 0.0, 0.0, -0.2, 1.0, 1.0];
+            let actions: Vec<f32> = pattern.iter().copied().cycle().take(2 * num_envs).collect();
+            let (allocations, episodes) = pool.install(|| {
+                let mut episodes = 0;
+                for _ in 0..100 {
+                    episodes += env.step(&actions).unwrap().finished.len();
+                }
+                let before = allocations();
+                for _ in 0..600 {
+                    episodes += env.step(&actions).unwrap().finished.len();
+                }
+                (allocations() - before, episodes)
+            });
+            assert_eq!(allocations, 0, "{autoreset:?}, {num_envs} envs");
+            assert!(
+                episodes > 5 * num_envs,
+                "resets are part of the measurement: {episodes} with {num_envs} envs"
+            );
         }
-        let before = allocations();
-        for _ in 0..600 {
-            episodes += env.step(&actions).unwrap().finished.len();
-        }
-        let allocations = allocations() - before;
-        assert_eq!(allocations, 0, "{autoreset:?}");
-        assert!(
-            episodes > 20,
-            "resets are part of the measurement: {episodes}"
-        );
     }
 }

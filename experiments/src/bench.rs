@@ -1,6 +1,6 @@
 //! `gapsim bench`: timed runs of whole jobs (criterion covers the micro-benchmarks).
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use clap::Subcommand;
 use gapsim_env::dynamics::{ActuatorConfig, VehicleModel};
 use gapsim_env::metrics::closed_loop_score;
@@ -297,6 +297,25 @@ fn bench_env(
 ) -> Result<ExitCode> {
     let scenarios: std::sync::Arc<[Scenario]> = bench_suite(suite)?.into();
     let threads = rayon::current_num_threads();
+    // The loop runs on a worker of its own pool, as a trainer's loop can
+    // (`ThreadPool::install`): a parallel call from outside a pool goes through rayon's
+    // global job queue, which allocates a 63-slot block every 63 calls (0.016 per step).
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .context("building the benchmark's thread pool")?;
+    let figures = pool.install(|| measure_env(&scenarios, num_envs, steps, repeat))?;
+    print_env_figures(&scenarios, &figures, threads, repeat, json);
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Times `steps` env-steps per N (best of `repeat`) and counts the allocations.
+fn measure_env(
+    scenarios: &std::sync::Arc<[Scenario]>,
+    num_envs: &[usize],
+    steps: usize,
+    repeat: usize,
+) -> Result<Vec<EnvFigure>> {
     let mut figures = Vec::new();
     for &n in num_envs {
         let mut env = VecEnv::new(
@@ -348,6 +367,16 @@ fn bench_env(
             episodes,
         });
     }
+    Ok(figures)
+}
+
+fn print_env_figures(
+    scenarios: &[Scenario],
+    figures: &[EnvFigure],
+    threads: usize,
+    repeat: usize,
+    json: bool,
+) {
     if json {
         let rows: Vec<String> = figures
             .iter()
@@ -377,9 +406,9 @@ fn bench_env(
             "  {:>6} {:>12} {:>14} {:>18} {:>9}",
             "N", "env-steps", "env-steps/s", "allocations/step", "episodes"
         );
-        for f in &figures {
+        for f in figures {
             println!(
-                "  {:>6} {:>12} {:>14.0} {:>18} {:>9}",
+                "  {:>6} {:>12} {:>14.0} {:>18.4} {:>9}",
                 f.num_envs,
                 f.steps,
                 f.steps as f64 / f.seconds,
@@ -388,7 +417,6 @@ fn bench_env(
             );
         }
     }
-    Ok(ExitCode::SUCCESS)
 }
 
 fn bench_train(
