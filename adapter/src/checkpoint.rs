@@ -14,12 +14,9 @@
 //! for a missing, truncated or corrupt file, a different observation layout, or tensors
 //! of the wrong name or shape; it never panics on a bad file.
 
-use std::borrow::Cow;
 use std::collections::{BTreeMap, HashMap};
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use safetensors::{Dtype, SafeTensors, View};
 use serde::{Deserialize, Serialize};
 use tch::{Device, Kind, Tensor};
 
@@ -89,17 +86,16 @@ impl Checkpoint {
             path: path.to_path_buf(),
             problem,
         };
-        let raw = tensors
-            .iter()
-            .map(|(name, t)| RawTensor::from_tensor(t).map(|raw| (name.clone(), raw)))
-            .collect::<Result<Vec<_>, tch::TchError>>()?;
         let json = serde_json::to_string(header)
             .map_err(|e| bad(format!("cannot encode the header: {e}")))?;
         let metadata = HashMap::from([(Self::METADATA_KEY.to_string(), json)]);
-        let bytes =
-            safetensors::serialize(raw.iter().map(|(n, r)| (n.as_str(), r)), &Some(metadata))
-                .map_err(|e| bad(format!("cannot encode the tensors: {e:?}")))?;
-        write_atomically(path, &bytes).map_err(|source| AdapterError::Io {
+        let float: Vec<(&str, Tensor)> = tensors
+            .iter()
+            .map(|(name, t)| Ok((name.as_str(), t.f_to_kind(Kind::Float)?)))
+            .collect::<Result<_, tch::TchError>>()?;
+        let bytes = gapsim_tensorfile::serialize(float.iter().map(|(n, t)| (*n, t)), metadata)
+            .map_err(|e| bad(format!("cannot encode the tensors: {e}")))?;
+        gapsim_env::atomic_file::write(path, &bytes).map_err(|source| AdapterError::Io {
             path: path.to_path_buf(),
             source,
         })
@@ -122,16 +118,8 @@ impl Checkpoint {
             path: path.to_path_buf(),
             problem,
         };
-        let not_safetensors = |e: safetensors::SafeTensorError| {
-            bad(format!(
-                "not a valid safetensors file (truncated or corrupt?): {e:?}"
-            ))
-        };
-        let (_, metadata) = SafeTensors::read_metadata(bytes).map_err(not_safetensors)?;
-        let json = metadata
-            .metadata()
-            .as_ref()
-            .and_then(|m| m.get(Self::METADATA_KEY))
+        let json = gapsim_tensorfile::metadata_entry(bytes, Self::METADATA_KEY)
+            .map_err(|e| bad(e.to_string()))?
             .ok_or_else(|| {
                 bad(format!(
                     "not a gapsim adapter checkpoint (no `{}` metadata)",
@@ -139,7 +127,7 @@ impl Checkpoint {
                 ))
             })?;
         let header: CheckpointHeader =
-            serde_json::from_str(json).map_err(|e| bad(format!("invalid header: {e}")))?;
+            serde_json::from_str(&json).map_err(|e| bad(format!("invalid header: {e}")))?;
         if header.format != CheckpointHeader::FORMAT {
             return Err(bad(format!(
                 "format `{}`, this version reads `{}`",
@@ -177,19 +165,12 @@ impl Checkpoint {
             )));
         }
 
-        let file = SafeTensors::deserialize(bytes).map_err(not_safetensors)?;
-        let mut tensors = BTreeMap::new();
-        for (name, view) in file.tensors() {
-            if view.dtype() != Dtype::F32 {
-                return Err(bad(format!(
-                    "tensor `{name}` is {:?}, expected F32",
-                    view.dtype()
-                )));
-            }
-            let shape: Vec<i64> = view.shape().iter().map(|&d| d as i64).collect();
-            // safetensors checked that the data is exactly numel * 4 bytes.
-            let tensor = Tensor::f_from_data_size(view.data(), &shape, Kind::Float)?;
-            tensors.insert(name, tensor);
+        let tensors = gapsim_tensorfile::deserialize(bytes).map_err(|e| bad(e.to_string()))?;
+        if let Some((name, t)) = tensors.iter().find(|(_, t)| t.kind() != Kind::Float) {
+            return Err(bad(format!(
+                "tensor `{name}` is {:?}, expected F32",
+                t.kind()
+            )));
         }
         Ok(Self {
             header,
@@ -257,64 +238,6 @@ impl Checkpoint {
             }),
         }
     }
-}
-
-/// A tensor's shape and f32 little-endian bytes, as safetensors serialises them.
-struct RawTensor {
-    shape: Vec<usize>,
-    bytes: Vec<u8>,
-}
-
-impl RawTensor {
-    fn from_tensor(t: &Tensor) -> Result<Self, tch::TchError> {
-        let t = t
-            .f_to_device(Device::Cpu)?
-            .f_to_kind(Kind::Float)?
-            .f_contiguous()?;
-        let values = Vec::<f32>::try_from(&t.f_flatten(0, -1)?)?;
-        Ok(Self {
-            shape: t.size().iter().map(|&d| d as usize).collect(),
-            bytes: values.iter().flat_map(|x| x.to_le_bytes()).collect(),
-        })
-    }
-}
-
-impl View for &RawTensor {
-    fn dtype(&self) -> Dtype {
-        Dtype::F32
-    }
-
-    fn shape(&self) -> &[usize] {
-        &self.shape
-    }
-
-    fn data(&self) -> Cow<'_, [u8]> {
-        Cow::Borrowed(&self.bytes)
-    }
-
-    fn data_len(&self) -> usize {
-        self.bytes.len()
-    }
-}
-
-/// Writes `bytes` to a temporary file next to `path`, fsyncs it, renames it to `path` and
-/// fsyncs the directory.
-fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    let dir = match path.parent() {
-        Some(dir) if !dir.as_os_str().is_empty() => dir,
-        _ => Path::new("."),
-    };
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let mut tmp = tempfile::Builder::new()
-        .prefix(&format!(".{name}.tmp-"))
-        .tempfile_in(dir)?;
-    tmp.write_all(bytes)?;
-    tmp.as_file().sync_all()?;
-    tmp.persist(path).map_err(|e| e.error)?;
-    std::fs::File::open(dir)?.sync_all()
 }
 
 /// The bytes of the file at `path`.

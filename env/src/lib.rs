@@ -8,6 +8,7 @@
 //! interpolation and resampling land on exactly the same instants.
 
 pub mod agents;
+pub mod atomic_file;
 pub mod conformance;
 pub mod dynamics;
 pub mod geometry;

@@ -76,22 +76,11 @@ pub fn track(args: TrackArgs) -> Result<ExitCode> {
     let result = TrackingResult::from_states(&case.name, kind.name(), &states);
     let json = serde_json::to_string_pretty(&result)?;
     match args.out {
-        Some(path) => write_atomic(&path, json.as_bytes())
+        Some(path) => gapsim_env::atomic_file::write(&path, json.as_bytes())
             .with_context(|| format!("cannot write {}", path.display()))?,
         None => println!("{json}"),
     }
     Ok(ExitCode::SUCCESS)
-}
-
-/// Writes `bytes` to `path` through a temporary file and a rename.
-fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> std::io::Result<()> {
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty());
-    if let Some(d) = dir {
-        std::fs::create_dir_all(d)?;
-    }
-    let tmp = path.with_extension(format!("tmp{}", std::process::id()));
-    std::fs::write(&tmp, bytes)?;
-    std::fs::rename(&tmp, path)
 }
 
 /// `gapsim conformance`.

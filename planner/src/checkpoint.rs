@@ -8,14 +8,11 @@
 //! configuration, training state) and which add AdamW's moments under `optim.m.<name>` and
 //! `optim.v.<name>`. Files are written atomically (temporary file, fsync, rename).
 
-use std::borrow::Cow;
 use std::collections::{BTreeMap, HashMap};
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use safetensors::{Dtype, SafeTensors, View};
 use serde::{Deserialize, Serialize};
-use tch::{nn::VarStore, Kind, Tensor};
+use tch::{nn::VarStore, Tensor};
 
 use crate::config::PlanTfConfig;
 use crate::error::PlannerError;
@@ -83,16 +80,8 @@ impl WeightsFile {
             path: path.clone(),
             problem,
         };
-        let (_, metadata) = SafeTensors::read_metadata(&bytes).map_err(|e| {
-            bad(format!(
-                "not a valid safetensors file (truncated or corrupt?): {e:?}"
-            ))
-        })?;
-        let stored = metadata
-            .metadata()
-            .as_ref()
-            .and_then(|m| m.get(METADATA_KEY))
-            .cloned();
+        let stored = gapsim_tensorfile::metadata_entry(&bytes, METADATA_KEY)
+            .map_err(|e| bad(e.to_string()))?;
         let (header, gapsim) = match stored {
             Some(json) => {
                 let header: PlanTfHeader = serde_json::from_str(&json)
@@ -144,25 +133,7 @@ impl WeightsFile {
             path: self.path.clone(),
             problem,
         };
-        let file = SafeTensors::deserialize(&self.bytes)
-            .map_err(|e| bad(format!("not a valid safetensors file: {e:?}")))?;
-        let mut out = BTreeMap::new();
-        for (name, view) in file.tensors() {
-            let kind = match view.dtype() {
-                Dtype::F32 => Kind::Float,
-                Dtype::I64 => Kind::Int64,
-                Dtype::BOOL => Kind::Bool,
-                other => {
-                    return Err(bad(format!(
-                        "tensor `{name}` is {other:?}, expected F32 (or I64/BOOL)"
-                    )))
-                }
-            };
-            let shape: Vec<i64> = view.shape().iter().map(|&d| d as i64).collect();
-            let t = Tensor::f_from_data_size(view.data(), &shape, kind)?;
-            out.insert(name, t);
-        }
-        Ok(out)
+        gapsim_tensorfile::deserialize(&self.bytes).map_err(|e| bad(e.to_string()))
     }
 
     /// Copies the network's tensors into `vs` by name (buffers included: BatchNorm running
@@ -223,83 +194,20 @@ impl WeightsFile {
             path: path.to_path_buf(),
             problem,
         };
-        let mut raw: Vec<(String, RawTensor)> = Vec::new();
         let mut vars: Vec<(String, Tensor)> = vs.variables().into_iter().collect();
         vars.sort_by(|a, b| a.0.cmp(&b.0));
-        for (name, t) in vars.iter().chain(extra.iter()) {
-            raw.push((name.clone(), RawTensor::from_tensor(t)?));
-        }
         let json = serde_json::to_string(header)
             .map_err(|e| bad(format!("cannot encode the header: {e}")))?;
         let metadata = HashMap::from([(METADATA_KEY.to_owned(), json)]);
-        let bytes =
-            safetensors::serialize(raw.iter().map(|(n, r)| (n.as_str(), r)), &Some(metadata))
-                .map_err(|e| bad(format!("cannot encode the tensors: {e:?}")))?;
-        write_atomically(path, &bytes).map_err(|source| PlannerError::Io {
+        let tensors = vars
+            .iter()
+            .chain(extra.iter())
+            .map(|(n, t)| (n.as_str(), t));
+        let bytes = gapsim_tensorfile::serialize(tensors, metadata)
+            .map_err(|e| bad(format!("cannot encode the tensors: {e}")))?;
+        gapsim_env::atomic_file::write(path, &bytes).map_err(|source| PlannerError::Io {
             path: path.to_path_buf(),
             source,
         })
     }
-}
-
-/// A tensor's dtype (F32, or I64 for counters), shape and little-endian bytes.
-struct RawTensor {
-    dtype: Dtype,
-    shape: Vec<usize>,
-    bytes: Vec<u8>,
-}
-
-impl RawTensor {
-    fn from_tensor(t: &Tensor) -> Result<Self, tch::TchError> {
-        let t = t.f_to_device(tch::Device::Cpu)?.f_contiguous()?;
-        let shape = t.size().iter().map(|&d| d as usize).collect();
-        let flat = t.f_flatten(0, -1)?;
-        Ok(if t.kind() == Kind::Int64 {
-            let values = Vec::<i64>::try_from(&flat)?;
-            Self {
-                dtype: Dtype::I64,
-                shape,
-                bytes: values.iter().flat_map(|x| x.to_le_bytes()).collect(),
-            }
-        } else {
-            let values = Vec::<f32>::try_from(&flat.f_to_kind(Kind::Float)?)?;
-            Self {
-                dtype: Dtype::F32,
-                shape,
-                bytes: values.iter().flat_map(|x| x.to_le_bytes()).collect(),
-            }
-        })
-    }
-}
-
-impl View for &RawTensor {
-    fn dtype(&self) -> Dtype {
-        self.dtype
-    }
-
-    fn shape(&self) -> &[usize] {
-        &self.shape
-    }
-
-    fn data(&self) -> Cow<'_, [u8]> {
-        Cow::Borrowed(&self.bytes)
-    }
-
-    fn data_len(&self) -> usize {
-        self.bytes.len()
-    }
-}
-
-/// Writes `bytes` to a temporary file beside `path`, fsyncs it and renames it to `path`.
-pub fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => Path::new("."),
-    };
-    std::fs::create_dir_all(dir)?;
-    let mut tmp = tempfile::NamedTempFile::new_in(dir)?;
-    tmp.write_all(bytes)?;
-    tmp.as_file().sync_all()?;
-    tmp.persist(path).map_err(|e| e.error)?;
-    Ok(())
 }

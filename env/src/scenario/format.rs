@@ -60,16 +60,10 @@ fn invalid(path: &Path, message: impl Into<String>) -> FormatError {
     }
 }
 
-/// Writes `bytes` to `path` atomically (temporary file in the same folder, then rename).
+/// Writes `bytes` to `path` atomically ([`crate::atomic_file::write`]), naming the path in
+/// the error.
 pub fn write_atomic_bytes(path: &Path, bytes: &[u8]) -> Result<(), FormatError> {
-    if let Some(dir) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(io(path))?;
-    }
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(format!(".tmp{}", std::process::id()));
-    let tmp = PathBuf::from(tmp);
-    std::fs::write(&tmp, bytes).map_err(io(path))?;
-    std::fs::rename(&tmp, path).map_err(io(path))
+    crate::atomic_file::write(path, bytes).map_err(io(path))
 }
 
 /// Writes one scenario as JSON.
