@@ -6,7 +6,6 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use gapsim_adapter::AdapterCheckpoint;
 use gapsim_env::dynamics::{ActuatorConfig, VehicleModel};
-use gapsim_env::metrics::{closed_loop_score, open_loop_score};
 use gapsim_env::planner::{BatchPlanner, IdmPlanner, LogReplay, PdmClosed, Planner};
 use gapsim_env::rl::EnvPlanner;
 use gapsim_env::scenario::generate::{generate_suite, suite_size};
@@ -250,28 +249,7 @@ pub fn run_suite(
             .build(model)
             .expect("the tracker was built once above from the same checkpoint bytes")
     };
-    let evaluate = |s: &Scenario, h: &SimulationHistory| match mode {
-        SimMode::OpenLoop => {
-            let o = open_loop_score(s, h);
-            (
-                vec![
-                    ("ade", o.ade),
-                    ("fde", o.fde),
-                    ("ahe", o.ahe),
-                    ("fhe", o.fhe),
-                    ("miss", if o.miss { 1.0 } else { 0.0 }),
-                ],
-                o.score,
-            )
-        }
-        SimMode::ClosedLoopNonReactive | SimMode::ClosedLoopReactive => {
-            let c = closed_loop_score(s, h);
-            (
-                c.metrics().iter().map(|m| (m.name, m.score)).collect(),
-                c.score,
-            )
-        }
-    };
+    let evaluate = |s: &Scenario, h: &SimulationHistory| gapsim_env::sim::score(mode, s, h);
     let progress = |done: usize, _: usize| bar.set_position(done as u64);
     let results = match planner.batch_planner()? {
         Some(mut batched) => run_batch_lockstep(

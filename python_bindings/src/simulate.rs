@@ -5,8 +5,7 @@ use crate::errors::{catch_panic, value_error};
 use crate::names::{controller_kind, sim_mode, vehicle_model, PlannerSpec};
 use crate::suite::PySuite;
 use gapsim_env::dynamics::ActuatorConfig;
-use gapsim_env::metrics::{closed_loop_score, open_loop_score};
-use gapsim_env::sim::{run_batch, SimMode};
+use gapsim_env::sim::{run_batch, score};
 use gapsim_env::tracker::Controller;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -50,29 +49,7 @@ pub fn simulate<'py>(
                 sim,
                 &|| spec.make(),
                 &make_controller,
-                &|s, h| -> Scored {
-                    match sim {
-                        SimMode::OpenLoop => {
-                            let o = open_loop_score(s, h);
-                            let miss = if o.miss { 1.0 } else { 0.0 };
-                            let m = vec![
-                                ("ade", o.ade),
-                                ("fde", o.fde),
-                                ("ahe", o.ahe),
-                                ("fhe", o.fhe),
-                                ("miss", miss),
-                            ];
-                            (m, o.score)
-                        }
-                        SimMode::ClosedLoopNonReactive | SimMode::ClosedLoopReactive => {
-                            let c = closed_loop_score(s, h);
-                            (
-                                c.metrics().iter().map(|m| (m.name, m.score)).collect(),
-                                c.score,
-                            )
-                        }
-                    }
-                },
+                &|s, h| -> Scored { score(sim, s, h) },
                 &|_, _| {},
             ))
         })

@@ -19,6 +19,7 @@ use crate::agents::{IdmAgents, IdmParams};
 use crate::planner::{log_replay_range, Planner, PlannerInput, HISTORY_ENTRIES};
 use crate::scenario::{AgentState, LightState, Scenario};
 use crate::state::{us_to_s, EgoState};
+use crate::tracker::Controller;
 use crate::trajectory::{LogWindow, PlanView, Trajectory};
 use std::sync::{Arc, OnceLock};
 
@@ -381,6 +382,29 @@ impl Episode {
         }
         self.planned = true;
         Ok(())
+    }
+
+    /// Drives the current iteration once its plan is accepted: the ego's next state is the
+    /// log's (open loop) or the controller's, tracking the plan (closed loop); then
+    /// [`Episode::advance`].
+    pub fn drive(
+        &mut self,
+        scenario: &Scenario,
+        mode: SimMode,
+        controller: &mut dyn Controller,
+    ) -> Result<(), SimError> {
+        let (now, next) = self.step_times(scenario);
+        let ego = match mode {
+            SimMode::OpenLoop => scenario.ego[self.frame() + 1],
+            SimMode::ClosedLoopNonReactive | SimMode::ClosedLoopReactive => controller
+                .step(now, next, self.ego(), self.trajectory())
+                .map_err(|source| SimError::Control {
+                    iteration: self.k,
+                    time_s: self.time_s(scenario),
+                    source,
+                })?,
+        };
+        self.advance(scenario, ego)
     }
 
     /// Ends the current iteration: the ego moves to `next` (its state at the next

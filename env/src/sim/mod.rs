@@ -15,9 +15,9 @@ pub use history::{AgentInfo, SimulationHistory};
 pub use runner::{run_batch, run_batch_lockstep};
 pub(crate) use shared_log::SharedLog;
 
+use crate::metrics::{closed_loop_score, open_loop_score};
 use crate::planner::{PlanError, Planner};
 use crate::scenario::Scenario;
-use crate::state::us_to_s;
 use crate::tracker::{Controller, TrackError};
 use thiserror::Error;
 
@@ -87,6 +87,35 @@ pub enum SimError {
     },
 }
 
+/// The score of a simulation run in `mode`, with what it is made of as (name, value)
+/// pairs: the open-loop score with its errors (ade, fde, ahe, fhe, miss as 0/1), or the
+/// closed-loop score with its eight metrics.
+pub fn score(
+    mode: SimMode,
+    scenario: &Scenario,
+    history: &SimulationHistory,
+) -> (Vec<(&'static str, f64)>, f64) {
+    match mode {
+        SimMode::OpenLoop => {
+            let o = open_loop_score(scenario, history);
+            let miss = if o.miss { 1.0 } else { 0.0 };
+            let parts = vec![
+                ("ade", o.ade),
+                ("fde", o.fde),
+                ("ahe", o.ahe),
+                ("fhe", o.fhe),
+                ("miss", miss),
+            ];
+            (parts, o.score)
+        }
+        SimMode::ClosedLoopNonReactive | SimMode::ClosedLoopReactive => {
+            let c = closed_loop_score(scenario, history);
+            let parts = c.metrics().iter().map(|m| (m.name, m.score)).collect();
+            (parts, c.score)
+        }
+    }
+}
+
 /// Simulates `scenario` for all its iterations with `planner` and `controller`.
 pub fn simulate(
     scenario: &Scenario,
@@ -98,20 +127,8 @@ pub fn simulate(
     episode.reset(scenario, mode, 0, None, true)?;
     controller.reset(episode.ego());
     while !episode.is_over() {
-        let (now, next) = episode.step_times(scenario);
-        let (k, frame) = (episode.iteration(), episode.frame());
         episode.plan(scenario, planner)?;
-        let ego = match mode {
-            SimMode::OpenLoop => scenario.ego[frame + 1],
-            SimMode::ClosedLoopNonReactive | SimMode::ClosedLoopReactive => controller
-                .step(now, next, episode.ego(), episode.trajectory())
-                .map_err(|source| SimError::Control {
-                    iteration: k,
-                    time_s: us_to_s(now - scenario.ego[scenario.history_frames].time_us),
-                    source,
-                })?,
-        };
-        episode.advance(scenario, ego)?;
+        episode.drive(scenario, mode, controller)?;
     }
     Ok(episode
         .take_history(scenario)

@@ -4,7 +4,6 @@
 use super::{simulate, Episode, SimError, SimMode, SimulationHistory};
 use crate::planner::{BatchPlanner, Planner};
 use crate::scenario::Scenario;
-use crate::state::us_to_s;
 use crate::tracker::Controller;
 use rayon::prelude::*;
 use std::panic::{catch_unwind, AssertUnwindSafe};
@@ -113,7 +112,8 @@ pub fn run_batch_lockstep<T: Send>(
             };
             let s = &scenarios[i];
             let stepped = catch_unwind(AssertUnwindSafe(|| {
-                step_planned(s, mode, episode, controller.as_mut())
+                episode.accept_plan(s)?;
+                episode.drive(s, mode, controller.as_mut())
             }))
             .unwrap_or_else(|p| Err(SimError::Panic(panic_message(&p))));
             match stepped {
@@ -135,29 +135,6 @@ pub fn run_batch_lockstep<T: Send>(
             Slot::Running(..) => unreachable!("the loop ends when no scenario runs"),
         })
         .collect()
-}
-
-/// The rest of an iteration once the plan is written: check it, control, advance.
-fn step_planned(
-    s: &Scenario,
-    mode: SimMode,
-    episode: &mut Episode,
-    controller: &mut dyn Controller,
-) -> Result<(), SimError> {
-    episode.accept_plan(s)?;
-    let (now, next) = episode.step_times(s);
-    let (k, frame) = (episode.iteration(), episode.frame());
-    let ego = match mode {
-        SimMode::OpenLoop => s.ego[frame + 1],
-        SimMode::ClosedLoopNonReactive | SimMode::ClosedLoopReactive => controller
-            .step(now, next, episode.ego(), episode.trajectory())
-            .map_err(|source| SimError::Control {
-                iteration: k,
-                time_s: us_to_s(now - s.ego[s.history_frames].time_us),
-                source,
-            })?,
-    };
-    episode.advance(s, ego)
 }
 
 fn panic_message(p: &Box<dyn std::any::Any + Send>) -> String {
