@@ -1,7 +1,7 @@
 //! `gapsim planner-table`: OLS / NR-CLS / R-CLS of planners behind trackers on suites, as
 //! one markdown table and a CSV (the PlanTF tables of docs/plantf.md).
 
-use crate::simulate::{load_scenarios, run_suite, PlannerSpec, TrackerSpec};
+use crate::simulate::{load_scenarios, run_suite, PlannerSpec, TorchThreads, TrackerSpec};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use gapsim_env::dynamics::VehicleModel;
@@ -45,6 +45,8 @@ pub struct PlannerTableArgs {
     /// Output folder: planner_table.md, planner_table.csv.
     #[arg(long, default_value = "out/planner-table")]
     out: PathBuf,
+    #[command(flatten)]
+    torch: TorchThreads,
 }
 
 fn labels(given: &[String], specs: &[String], what: &str) -> Result<Vec<String>> {
@@ -75,6 +77,7 @@ pub fn planner_table(args: PlannerTableArgs) -> Result<ExitCode> {
         .iter()
         .map(|t| TrackerSpec::parse(t))
         .collect::<Result<_>>()?;
+    args.torch.apply(&trackers)?;
     let model = VehicleModel::from_name("kinematic").context("kinematic model")?;
     let mut modes = Vec::new();
     if !args.no_ols {

@@ -53,6 +53,36 @@ pub struct SimulateArgs {
     /// Suite seed when the suite is given by name.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    #[command(flatten)]
+    torch: TorchThreads,
+}
+
+/// libtorch's thread count, for the commands that run networks over a suite.
+#[derive(Args, Debug, Clone, Copy)]
+pub struct TorchThreads {
+    /// libtorch threads per network (default: 1 when RL adapters track the scenarios, one
+    /// network on each rayon thread; otherwise libtorch's choice, one per core)
+    #[arg(long)]
+    torch_threads: Option<i32>,
+}
+
+impl TorchThreads {
+    /// Sets libtorch's thread count for a run whose trackers are `trackers`.
+    pub fn apply<'a>(self, trackers: impl IntoIterator<Item = &'a TrackerSpec>) -> Result<()> {
+        let threads = match self.torch_threads {
+            Some(t) if t < 1 => bail!("--torch-threads {t}: expected at least 1"),
+            Some(t) => t,
+            None if trackers
+                .into_iter()
+                .any(|t| matches!(t, TrackerSpec::Rl(_))) =>
+            {
+                1
+            }
+            None => return Ok(()),
+        };
+        tch::set_num_threads(threads);
+        Ok(())
+    }
 }
 
 /// Per-scenario outcome: metric (name, score) pairs and the score, or the error.
@@ -164,8 +194,6 @@ impl TrackerSpec {
         if let Some(path) = name.strip_prefix("rl:") {
             let checkpoint =
                 AdapterCheckpoint::load(path).with_context(|| format!("--tracker {name}"))?;
-            // a tracker per scenario runs on each rayon thread: one torch thread each
-            tch::set_num_threads(1);
             return Ok(Self::Rl(Arc::new(checkpoint)));
         }
         ControllerKind::from_name(name)
@@ -358,6 +386,7 @@ fn csv_field(s: &str) -> String {
 pub fn simulate(args: SimulateArgs) -> Result<ExitCode> {
     let planner = PlannerSpec::parse(&args.planner)?;
     let tracker = TrackerSpec::parse(&args.tracker)?;
+    args.torch.apply([&tracker])?;
     let model = VehicleModel::from_name(&args.vehicle_model).with_context(|| {
         format!(
             "unknown --vehicle-model '{}': expected one of {}",

@@ -5,7 +5,7 @@
 //! not model and an adapter trained on that vehicle does not.
 
 use crate::chart::bar_chart;
-use crate::simulate::{load_scenarios, run_suite, PlannerSpec, TrackerSpec};
+use crate::simulate::{load_scenarios, run_suite, PlannerSpec, TorchThreads, TrackerSpec};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use gapsim_env::dynamics::VehicleModel;
@@ -40,6 +40,8 @@ pub struct GapArgs {
     /// Output folder: imitation_gap.csv, imitation_gap.md, imitation_gap.png.
     #[arg(long, default_value = "out/imitation-gap")]
     out: PathBuf,
+    #[command(flatten)]
+    torch: TorchThreads,
 }
 
 /// A tracker with the name the table gives it.
@@ -88,6 +90,8 @@ pub fn imitation_gap(args: GapArgs) -> Result<ExitCode> {
     if args.suites.is_empty() {
         bail!("--suites: give at least one suite");
     }
+    args.torch
+        .apply(trackers.iter().chain(&dynamic).map(|(_, t)| t))?;
     let kinematic = VehicleModel::from_name("kinematic").context("kinematic model")?;
     let dynamic_model = VehicleModel::from_name("dynamic").context("dynamic model")?;
     let mut entries = Vec::new();

@@ -355,6 +355,11 @@ fn simulate_scores_a_scenario_and_writes_its_tables() {
         ("--planner", "oracle", "unknown --planner 'oracle'"),
         ("--agents", "ghosts", "unknown --agents 'ghosts'"),
         ("--vehicle-model", "boat", "unknown --vehicle-model 'boat'"),
+        (
+            "--torch-threads",
+            "0",
+            "--torch-threads 0: expected at least 1",
+        ),
     ] {
         let bad = gapsim()
             .arg("simulate")

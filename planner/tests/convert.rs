@@ -4,7 +4,6 @@
 //! conformance fixture's perturbed weights (`../shared/plantf_conformance`).
 
 use std::collections::HashMap;
-use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use gapsim_planner::batch::Batch;
@@ -12,15 +11,9 @@ use gapsim_planner::checkpoint::WeightsFile;
 use gapsim_planner::plantf::PlanTfNetwork;
 use tch::Tensor;
 
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
+mod common;
 
-fn python() -> PathBuf {
-    std::env::var_os("GAPSIM_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| repo().join(".venv/bin/python"))
-}
+use common::{python, repo};
 
 #[test]
 fn converted_lightning_checkpoint_reproduces_the_original_outputs() {

@@ -16,16 +16,9 @@ use gapsim_planner::neural::NeuralPlanner;
 use gapsim_planner::torchscript::TorchScriptNetwork;
 use tch::Tensor;
 
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
+mod common;
 
-/// The project's Python (the venv `make` creates), or `GAPSIM_PYTHON`.
-fn python() -> PathBuf {
-    std::env::var_os("GAPSIM_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| repo().join(".venv/bin/python"))
-}
+use common::{python, repo};
 
 fn export(dir: &Path, io: Option<(&Path, &Path)>) -> PathBuf {
     let module = dir.join("planner.pt");

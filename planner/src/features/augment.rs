@@ -227,6 +227,17 @@ impl Augmenter {
     }
 }
 
+/// Re-expresses pair `k` of `points` as a point and pair `k` of `vectors` as a vector in
+/// frame `f` (both interleaved x, y).
+fn move_pair(f: &Frame, points: &mut [f32], vectors: &mut [f32], k: usize) {
+    let p = f.point(points[2 * k] as f64, points[2 * k + 1] as f64);
+    points[2 * k] = p[0] as f32;
+    points[2 * k + 1] = p[1] as f32;
+    let v = f.vector(vectors[2 * k] as f64, vectors[2 * k + 1] as f64);
+    vectors[2 * k] = v[0] as f32;
+    vectors[2 * k + 1] = v[1] as f32;
+}
+
 /// Expresses the whole sample in the frame of `pose` = (x, y, heading), given in the
 /// sample's current frame: agent positions, headings and velocities at valid steps (invalid
 /// steps stay 0), map points, vectors, orientations and polygon centres, the map validity
@@ -241,34 +252,22 @@ pub fn renormalize(sample: &mut SceneFeatures, pose: [f64; 3], valid_box: f64) {
         if !sample.agent_valid_mask[k] {
             continue;
         }
-        let p = f.point(
-            sample.agent_position[2 * k] as f64,
-            sample.agent_position[2 * k + 1] as f64,
+        move_pair(
+            &f,
+            &mut sample.agent_position,
+            &mut sample.agent_velocity,
+            k,
         );
-        sample.agent_position[2 * k] = p[0] as f32;
-        sample.agent_position[2 * k + 1] = p[1] as f32;
-        let v = f.vector(
-            sample.agent_velocity[2 * k] as f64,
-            sample.agent_velocity[2 * k + 1] as f64,
-        );
-        sample.agent_velocity[2 * k] = v[0] as f32;
-        sample.agent_velocity[2 * k + 1] = v[1] as f32;
         sample.agent_heading[k] -= dyaw;
     }
     let pts = sample.map_point_position.len() / 2;
     for k in 0..pts {
-        let p = f.point(
-            sample.map_point_position[2 * k] as f64,
-            sample.map_point_position[2 * k + 1] as f64,
+        move_pair(
+            &f,
+            &mut sample.map_point_position,
+            &mut sample.map_point_vector,
+            k,
         );
-        sample.map_point_position[2 * k] = p[0] as f32;
-        sample.map_point_position[2 * k + 1] = p[1] as f32;
-        let v = f.vector(
-            sample.map_point_vector[2 * k] as f64,
-            sample.map_point_vector[2 * k + 1] as f64,
-        );
-        sample.map_point_vector[2 * k] = v[0] as f32;
-        sample.map_point_vector[2 * k + 1] = v[1] as f32;
     }
     for o in &mut sample.map_point_orientation {
         *o -= dyaw;
