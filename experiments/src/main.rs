@@ -5,6 +5,7 @@ mod bench;
 mod bench_planner;
 mod chart;
 mod generate;
+mod malloc;
 mod planner_table;
 mod plantf;
 mod scenarios;
@@ -61,6 +62,7 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    malloc::tune_for_torch();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Track(args) => track::track(args),
