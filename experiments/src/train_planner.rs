@@ -23,8 +23,9 @@ pub struct TrainPlannerArgs {
     /// scenarios is held out for validation (--config val_fraction).
     #[arg(long, default_value = "synth-train")]
     suite: String,
-    /// Scenarios per type when the suite is synth-train.
-    #[arg(long, default_value_t = 20)]
+    /// Scenarios per type when the suite is synth-train (80: 1,120 scenarios; data matter
+    /// more than epochs, docs/plantf.md).
+    #[arg(long, default_value_t = 80)]
     per_type: usize,
     /// Seed of the suite when it is given by name.
     #[arg(long, default_value_t = 1)]

@@ -91,7 +91,9 @@ impl TrainConfig {
     }
 
     /// A preset that trains a useful planner on a 2-core CPU in under 30 minutes: the
-    /// paper's architecture at half width with 2 fusion layers, fewer samples per log.
+    /// paper's architecture at half width with 2 fusion layers, a sample every
+    /// second of each log, 6 epochs (with `train-planner`'s default suite of 1,120
+    /// scenarios: 18,144 training samples).
     pub fn small() -> Self {
         Self {
             model: PlanTfConfig {
@@ -101,7 +103,7 @@ impl TrainConfig {
                 drop_path: 0.1,
                 ..PlanTfConfig::paper()
             },
-            epochs: 12,
+            epochs: 6,
             batch_size: 32,
             warmup_epochs: 1,
             sample_every: 10,
