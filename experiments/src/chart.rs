@@ -93,9 +93,21 @@ pub fn line_chart(
                 });
         }
         if lines.len() > 1 {
+            // the legend goes where the curves end up away from: above falling ones (losses),
+            // below rising ones (returns)
+            let fall: f64 = lines
+                .iter()
+                .filter_map(|l| Some(l.points.first()?.1 - l.points.last()?.1))
+                .filter(|d| d.is_finite())
+                .sum();
+            let corner = if fall > 0.0 {
+                SeriesLabelPosition::UpperRight
+            } else {
+                SeriesLabelPosition::LowerRight
+            };
             chart
                 .configure_series_labels()
-                .position(SeriesLabelPosition::LowerRight)
+                .position(corner)
                 .background_style(WHITE.mix(0.8))
                 .border_style(BLACK)
                 .label_font((FAMILY, 14))

@@ -3,7 +3,6 @@
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use gapsim_env::dynamics::VehicleModel;
-use gapsim_env::planner::LogReplay;
 use gapsim_env::render::{
     render_frame, render_gif, render_simulation_frame, render_simulation_gif, RenderOptions,
 };
@@ -69,10 +68,14 @@ pub struct RenderArgs {
     /// Scale in pixels per metre.
     #[arg(long, default_value_t = 8.0)]
     scale: f64,
-    /// Simulate the scenario first (log-replay planner with this tracker: perfect, lqr,
-    /// ilqr, rl:PATH) and draw the run: simulated ego, logged expert, plan, simulated agents.
+    /// Simulate the scenario first (--planner with this tracker: perfect, lqr, ilqr,
+    /// rl:PATH) and draw the run: simulated ego, logged expert, plan, simulated agents.
     #[arg(long)]
     tracker: Option<String>,
+    /// Planner of the simulated run: log-replay, idm, pdm-closed, plantf:PATH or
+    /// torchscript:PATH.
+    #[arg(long, default_value = "log-replay", requires = "tracker")]
+    planner: String,
     /// Agents of the simulated run: log or idm.
     #[arg(long, default_value = "log", requires = "tracker")]
     agents: String,
@@ -331,8 +334,9 @@ pub fn render(args: RenderArgs) -> Result<ExitCode> {
             "idm" => SimMode::ClosedLoopReactive,
             other => bail!("unknown --agents '{other}': expected log or idm"),
         };
+        let mut planner = crate::simulate::PlannerSpec::parse(&args.planner)?.make()?;
         let mut controller = tracker.build(&model)?;
-        let h = simulate(&s, &mut LogReplay, controller.as_mut(), mode)
+        let h = simulate(&s, planner.as_mut(), controller.as_mut(), mode)
             .with_context(|| format!("simulating {}", s.name))?;
         if args.gif {
             render_simulation_gif(&s, &h, 2, &opts, &out)?;

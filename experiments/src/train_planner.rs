@@ -319,6 +319,12 @@ pub fn train_planner(args: TrainPlannerArgs) -> Result<ExitCode> {
             break;
         }
     }
+    if this_run == 0 {
+        // nothing left to train (--resume of a finished run): the log and the chart are
+        // written again from the checkpoint's history
+        write_atomic_bytes(&args.out.join("log.csv"), log.as_bytes())?;
+        loss_curve(&trainer.state().history, &args.out.join("loss_curve.png"))?;
+    }
     println!(
         "wrote {} ({}), log.csv, loss_curve.png; plan with --planner plantf:{}",
         ckpt.display(),
