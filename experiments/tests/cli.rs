@@ -305,6 +305,35 @@ fn import_info_and_render_the_womd_fixture() {
         .unwrap();
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("outside the scenario"));
+    // a simulated run of another planner, and a planner that does not exist
+    let run_png = d.join("idm.png");
+    let r = gapsim()
+        .arg("render")
+        .arg(&scenario)
+        .args([
+            "--tracker",
+            "lqr",
+            "--planner",
+            "idm",
+            "--t",
+            "2.5",
+            "--size",
+            "300",
+        ])
+        .arg("--out")
+        .arg(&run_png)
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    assert_eq!(&std::fs::read(&run_png).unwrap()[1..4], b"PNG");
+    let bad = gapsim()
+        .arg("render")
+        .arg(&scenario)
+        .args(["--tracker", "lqr", "--planner", "oracle"])
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("unknown --planner 'oracle'"));
 }
 
 #[test]
