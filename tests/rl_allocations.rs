@@ -31,6 +31,12 @@ fn env_step_allocates_nothing_after_warm_up() {
     .map(|&(t, seed)| generate(t, seed).unwrap())
     .collect::<Vec<_>>()
     .into();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap();
+    // every worker has started (a starting thread allocates) before anything is counted
+    pool.broadcast(|_| ());
     for autoreset in [AutoresetMode::NextStep, AutoresetMode::SameStep] {
         let config = EnvConfig {
             autoreset,
@@ -47,10 +53,6 @@ fn env_step_allocates_nothing_after_warm_up() {
             },
             ..EnvConfig::default()
         };
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(2)
-            .build()
-            .unwrap();
         for num_envs in [4, 64] {
             let mut env = VecEnv::new(
                 suite.clone(),

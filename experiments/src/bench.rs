@@ -304,6 +304,8 @@ fn bench_env(
         .num_threads(threads)
         .build()
         .context("building the benchmark's thread pool")?;
+    // every worker has started (a starting thread allocates) before anything is counted
+    pool.broadcast(|_| ());
     let figures = pool.install(|| measure_env(&scenarios, num_envs, steps, repeat))?;
     print_env_figures(&scenarios, &figures, threads, repeat, json);
     Ok(ExitCode::SUCCESS)
