@@ -47,6 +47,9 @@ pub enum AdapterError {
     /// A libtorch call failed.
     #[error("torch: {0}")]
     Torch(#[from] tch::TchError),
+    /// Adam's saved state does not fit the policy.
+    #[error(transparent)]
+    Optim(#[from] gapsim_optim::OptimError),
     /// A checkpoint file cannot be read or written.
     #[error("checkpoint {}: {source}", path.display())]
     Io {

@@ -10,9 +10,8 @@
 //! | [`config`] | [`PpoConfig`] with the [`paper`](PpoConfig::paper) and [`default`](PpoConfig::default) presets |
 //! | [`normalizer`] | running mean/variance of observations (f64, parallel Welford), saved with the model |
 //! | [`policy`] | [`ActorCritic`]: tanh MLP actor (Gaussian mean, log std parameter or head) and critic, orthogonal init |
-//! | [`optimizer`] | Adam and gradient-norm clipping in tensor ops, with a saveable state |
 //! | [`gae`] | generalized advantage estimation on slices, with truncation bootstrapping |
-//! | [`ppo`] | [`Trainer`]: rollout, update, train loop, [`UpdateStats`], save/load |
+//! | [`ppo`] | [`Trainer`]: rollout, update (Adam of `gapsim-optim`), train loop, [`UpdateStats`], save/load |
 //! | [`checkpoint`] | the single-file, atomically written, validated checkpoint format |
 //! | [`inference`] | [`InferencePolicy`]: a checkpoint as a deterministic batched controller |
 //! | [`toy`] | a 1-D target-reaching env for tests and benchmarks |
@@ -48,7 +47,6 @@ pub mod error;
 pub mod gae;
 pub mod inference;
 pub mod normalizer;
-pub mod optimizer;
 pub mod policy;
 pub mod ppo;
 pub mod toy;

@@ -12,6 +12,7 @@ use std::path::Path;
 use std::time::Instant;
 
 use gapsim_env::rl::{AutoresetMode, EpisodeStats, StepView, VectorEnv, REWARD_TERMS};
+use gapsim_optim::AdamW;
 use rand::seq::SliceRandom;
 use rand::{Rng, RngExt};
 use rand_chacha::ChaCha8Rng;
@@ -24,7 +25,6 @@ use crate::config::PpoConfig;
 use crate::gae::{gae, StepEnd};
 use crate::inference::deterministic_actions;
 use crate::normalizer::ObsNormalizer;
-use crate::optimizer::Adam;
 use crate::policy::ActorCritic;
 use crate::{init_rng, stream_rng, AdapterError};
 
@@ -92,7 +92,7 @@ pub struct UpdateTiming {
 pub struct Trainer {
     config: PpoConfig,
     policy: ActorCritic,
-    optimizer: Adam,
+    optimizer: AdamW,
     normalizer: ObsNormalizer,
     reward_normalizer: ObsNormalizer,
     update: u64,
@@ -117,7 +117,7 @@ impl Trainer {
             config.device.device(),
             &mut init_rng(config.seed),
         )?;
-        let optimizer = Adam::new(policy.named_parameters(), config.adam_eps)?;
+        let optimizer = AdamW::new(policy.named_parameters(), config.adam_eps)?;
         tch::set_num_threads(i32::try_from(config.num_threads).unwrap_or(i32::MAX));
         Ok(Self {
             config,
@@ -472,7 +472,7 @@ impl Trainer {
 
                 self.optimizer.zero_grad();
                 loss.f_backward()?;
-                self.optimizer.clip_grad_norm(c.max_grad_norm);
+                let _ = self.optimizer.clip_grad_norm(c.max_grad_norm);
                 self.optimizer.step(learning_rate);
                 epoch += Tensor::stack(
                     &[
@@ -562,7 +562,7 @@ impl Trainer {
         }
         let mut trainer = Self::new(config, header.obs_size, header.action_size)?;
         trainer.policy = checkpoint.take_policy(trainer.config.device.device())?;
-        trainer.optimizer = Adam::new(trainer.policy.named_parameters(), trainer.config.adam_eps)?;
+        trainer.optimizer = AdamW::new(trainer.policy.named_parameters(), trainer.config.adam_eps)?;
         trainer.normalizer = header.normalizer;
         if let Some(r) = header.reward_normalizer {
             trainer.reward_normalizer = r;
@@ -576,7 +576,7 @@ impl Trainer {
         let mut checkpoint = Checkpoint::read(path.as_ref(), expected_layout)?;
         let header = checkpoint.header.clone();
         let policy = checkpoint.take_policy(header.config.device.device())?;
-        let mut optimizer = Adam::new(policy.named_parameters(), header.config.adam_eps)?;
+        let mut optimizer = AdamW::new(policy.named_parameters(), header.config.adam_eps)?;
         let mut moments = Vec::new();
         for (name, param) in policy.named_parameters() {
             let m =

@@ -11,6 +11,9 @@ pub enum PlannerError {
     /// A libtorch call failed.
     #[error("torch: {0}")]
     Torch(#[from] tch::TchError),
+    /// The optimiser's state does not fit the network.
+    #[error(transparent)]
+    Optim(#[from] gapsim_optim::OptimError),
     /// A file cannot be read or written.
     #[error("{}: {source}", path.display())]
     Io {

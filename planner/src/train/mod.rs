@@ -29,7 +29,8 @@ use crate::features::{
     SceneFeatures,
 };
 use crate::model::{loss, PlanTf};
-use optim::{warmup_cosine, AdamW};
+use gapsim_optim::AdamW;
+use optim::{decays, warmup_cosine, EPS};
 
 /// Training hyper-parameters.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -319,7 +320,7 @@ impl Trainer {
         tch::manual_seed(config.seed as i64);
         let vs = VarStore::new(device);
         let model = PlanTf::new(vs.root(), &config.model)?;
-        let opt = AdamW::new(trainable(&vs), config.weight_decay);
+        let opt = AdamW::new(trainable(&vs), EPS)?.with_weight_decay(config.weight_decay, decays);
         Ok(Self {
             state: TrainState {
                 config,
@@ -347,23 +348,21 @@ impl Trainer {
         let mut trainer = Self::new(state.config.clone(), device)?;
         file.load_into(&trainer.vs)?;
         let tensors = file.tensors()?;
-        for (name, m, v) in trainer.opt.moments_mut() {
-            for (prefix, slot) in [(OPTIM_M, m), (OPTIM_V, v)] {
+        let mut moments = Vec::new();
+        for (name, _, _) in trainer.opt.moments() {
+            let [m, v] = [OPTIM_M, OPTIM_V].map(|prefix| {
                 let key = format!("{prefix}{name}");
-                let saved = tensors
+                tensors
                     .get(&key)
-                    .ok_or_else(|| bad(format!("tensor `{key}` is missing")))?;
-                if saved.size() != slot.size() {
-                    return Err(bad(format!(
-                        "tensor `{key}` has shape {:?}, expected {:?}",
-                        saved.size(),
-                        slot.size()
-                    )));
-                }
-                tch::no_grad(|| slot.f_copy_(&saved.to_device(device)))?;
-            }
+                    .map(|t| t.shallow_clone())
+                    .ok_or_else(|| bad(format!("tensor `{key}` is missing")))
+            });
+            moments.push((m?, v?));
         }
-        trainer.opt.set_step_count(state.step);
+        trainer
+            .opt
+            .restore(state.step, &moments)
+            .map_err(|e| bad(e.to_string()))?;
         trainer.state = state;
         Ok(trainer)
     }
@@ -462,7 +461,10 @@ impl Trainer {
             let l = loss::batch_loss(&out, &batch)?;
             self.opt.zero_grad();
             l.total.backward();
-            let norm = self.opt.clip_grad_norm(cfg.grad_clip);
+            let norm = self
+                .opt
+                .clip_grad_norm(cfg.grad_clip)
+                .map_or(0.0, |n| n.double_value(&[]));
             lr = warmup_cosine(self.state.step, warmup, total, cfg.lr, cfg.min_lr);
             self.opt.step(lr);
             self.state.step += 1;
