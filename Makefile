@@ -68,8 +68,8 @@ demo: build
 	@echo "== gapsim demo 7/8: PlanTF in tch: conformance with the original network, imitation training (small preset; resumes) =="
 	$(GAPSIM) plantf-conformance $(SHARED)/plantf_conformance | tail -n 3
 	@if [ -f $(PLANTF)/checkpoint.safetensors ]; then \
-	  $(GAPSIM) train-planner --torch-threads 1 --out $(PLANTF) --resume; \
-	else $(GAPSIM) train-planner --torch-threads 1 --out $(PLANTF); fi
+	  $(GAPSIM) train-planner --out $(PLANTF) --resume; \
+	else $(GAPSIM) train-planner --out $(PLANTF); fi
 	@echo "== gapsim demo 8/8: PlanTF in closed loop behind LQR (synth-test14-random, NR-CLS) =="
 	$(GAPSIM) simulate --suite $(SUITE) --planner plantf:$(PLANTF)/checkpoint.safetensors --tracker lqr \
 	  --out $(DEMO_OUT)/nr-cls-plantf-lqr

@@ -93,8 +93,8 @@ impl TrainConfig {
 
     /// A preset that trains a useful planner on a 2-core CPU in under 30 minutes: the
     /// paper's architecture at half width with 2 fusion layers, a sample every
-    /// second of each log, 6 epochs (with `train-planner`'s default suite of 1,120
-    /// scenarios: 18,144 training samples).
+    /// second of each log, 8 epochs (with `train-planner`'s default suite of 1,120
+    /// scenarios: 18,144 training samples; 28 minutes with both cores' libtorch threads).
     pub fn small() -> Self {
         Self {
             model: PlanTfConfig {
@@ -104,7 +104,7 @@ impl TrainConfig {
                 drop_path: 0.1,
                 ..PlanTfConfig::paper()
             },
-            epochs: 6,
+            epochs: 8,
             batch_size: 32,
             warmup_epochs: 1,
             sample_every: 10,
