@@ -163,6 +163,7 @@ fn never_picks_an_off_road_proposal_when_the_centre_line_is_safe() {
             let f = s.history_frames + k;
             let input = PlannerInput {
                 iteration: k,
+                episode_step: k,
                 time_us: s.ego[f].time_us,
                 scenario: &s,
                 frame: f,

@@ -15,6 +15,7 @@ fn benches(c: &mut Criterion) {
         .collect();
     let input = PlannerInput {
         iteration: 30,
+        episode_step: 30,
         time_us: s.ego[f].time_us,
         scenario: &s,
         frame: f,

@@ -20,6 +20,10 @@ pub struct PlannerTableArgs {
     /// Row labels for the planners, comma-separated (default: the planner specs).
     #[arg(long, value_delimiter = ',')]
     labels: Vec<String>,
+    /// planTF's replan interval for the network planners (plan every N iterations, follow
+    /// the last plan in between; the rule-based planners plan every iteration).
+    #[arg(long, default_value_t = 1)]
+    replan_interval: usize,
     /// Trackers, comma-separated (perfect, lqr, ilqr, rl:PATH).
     #[arg(long, value_delimiter = ',', default_value = "lqr")]
     trackers: Vec<String>,
@@ -70,7 +74,15 @@ pub fn planner_table(args: PlannerTableArgs) -> Result<ExitCode> {
     let planners: Vec<PlannerSpec> = args
         .planners
         .iter()
-        .map(|p| PlannerSpec::parse(p))
+        .map(|p| {
+            let spec = PlannerSpec::parse(p)?;
+            match spec {
+                PlannerSpec::PlanTf { .. } | PlannerSpec::TorchScript { .. } => spec
+                    .with_replan_interval(args.replan_interval)
+                    .with_context(|| format!("--planners {p}")),
+                rule_based => Ok(rule_based),
+            }
+        })
         .collect::<Result<_>>()?;
     let trackers: Vec<TrackerSpec> = args
         .trackers

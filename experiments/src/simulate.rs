@@ -13,8 +13,8 @@ use gapsim_env::scenario::{load_scenario, load_suite, save_suite, Scenario};
 use gapsim_env::sim::{run_batch, run_batch_lockstep, SimMode, SimulationHistory};
 use gapsim_env::tracker::{Controller, ControllerKind, TwoStageController};
 use gapsim_planner::checkpoint::WeightsFile;
-use gapsim_planner::neural::NeuralPlanner;
-use gapsim_planner::plantf::{plantf_planner, MAX_BATCH};
+use gapsim_planner::neural::{NeuralPlanner, MAX_REPLAN_INTERVAL};
+use gapsim_planner::plantf::{plantf_planner, PlanTfPlanner, MAX_BATCH};
 use gapsim_planner::torchscript::TorchScriptNetwork;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::collections::BTreeMap;
@@ -35,6 +35,10 @@ pub struct SimulateArgs {
     /// torchscript:PATH (a TorchScript planner).
     #[arg(long, default_value = "log-replay")]
     planner: String,
+    /// planTF's replan interval for a network planner: plan every N iterations and follow
+    /// the last plan in between (1: every iteration, as planTF's default).
+    #[arg(long, default_value_t = 1)]
+    replan_interval: usize,
     /// Tracker: perfect, lqr, ilqr, or rl:PATH (an RL adapter checkpoint).
     #[arg(long, default_value = "lqr")]
     tracker: String,
@@ -109,10 +113,21 @@ pub enum PlannerSpec {
     /// PDM-Closed.
     PdmClosed,
     /// PlanTF from a weights file (`plantf:PATH`: a `gapsim train-planner` checkpoint or a
-    /// converted release).
-    PlanTf(Arc<WeightsFile>),
-    /// A TorchScript planner exported from Python (`torchscript:PATH`).
-    TorchScript(PathBuf),
+    /// converted release), replanning every `replan_interval` iterations.
+    PlanTf {
+        /// The weights.
+        file: Arc<WeightsFile>,
+        /// planTF's replan interval (1: every iteration).
+        replan_interval: usize,
+    },
+    /// A TorchScript planner exported from Python (`torchscript:PATH`), replanning every
+    /// `replan_interval` iterations.
+    TorchScript {
+        /// The exported module.
+        path: PathBuf,
+        /// planTF's replan interval (1: every iteration).
+        replan_interval: usize,
+    },
 }
 
 impl PlannerSpec {
@@ -120,16 +135,22 @@ impl PlannerSpec {
     pub const NAMES: &'static str = "log-replay, idm, pdm-closed, plantf:PATH or torchscript:PATH";
 
     /// The planner of that name (a network's file is read and the network built once here,
-    /// so that a bad file fails before any simulation).
+    /// so that a bad file fails before any simulation); networks replan every iteration.
     pub fn parse(name: &str) -> Result<Self> {
         if let Some(path) = name.strip_prefix("plantf:") {
             let file = WeightsFile::read(path).with_context(|| format!("--planner {name}"))?;
             plantf_planner(&file).with_context(|| format!("--planner {name}"))?;
-            return Ok(Self::PlanTf(Arc::new(file)));
+            return Ok(Self::PlanTf {
+                file: Arc::new(file),
+                replan_interval: 1,
+            });
         }
         if let Some(path) = name.strip_prefix("torchscript:") {
             TorchScriptNetwork::load(path).with_context(|| format!("--planner {name}"))?;
-            return Ok(Self::TorchScript(PathBuf::from(path)));
+            return Ok(Self::TorchScript {
+                path: PathBuf::from(path),
+                replan_interval: 1,
+            });
         }
         Ok(match name {
             "log-replay" => Self::LogReplay,
@@ -139,6 +160,60 @@ impl PlannerSpec {
         })
     }
 
+    /// [`PlannerSpec::parse`] with planTF's replan interval (`--replan-interval`): a network
+    /// plans every `interval` iterations and follows its last plan in between; the
+    /// rule-based planners plan every iteration, and any other interval is an error for them.
+    pub fn parse_with_replan(name: &str, interval: usize) -> Result<Self> {
+        let spec = Self::parse(name)?;
+        spec.with_replan_interval(interval)
+            .with_context(|| format!("--planner {name} --replan-interval {interval}"))
+    }
+
+    /// This planner with `interval` as its replan interval (see
+    /// [`PlannerSpec::parse_with_replan`]); a network checks the interval here.
+    pub fn with_replan_interval(self, interval: usize) -> Result<Self> {
+        let check = || -> Result<()> {
+            if !(1..=MAX_REPLAN_INTERVAL).contains(&interval) {
+                bail!("--replan-interval {interval}: expected 1 to {MAX_REPLAN_INTERVAL}");
+            }
+            Ok(())
+        };
+        Ok(match self {
+            Self::PlanTf { file, .. } => {
+                check()?;
+                Self::PlanTf {
+                    file,
+                    replan_interval: interval,
+                }
+            }
+            Self::TorchScript { path, .. } => {
+                check()?;
+                Self::TorchScript {
+                    path,
+                    replan_interval: interval,
+                }
+            }
+            rule_based if interval == 1 => rule_based,
+            _ => bail!(
+                "--replan-interval {interval}: only network planners (plantf:, torchscript:) \
+                 replan at an interval; the rule-based planners plan every iteration"
+            ),
+        })
+    }
+
+    /// The replan interval (1 for the rule-based planners).
+    pub fn replan_interval(&self) -> usize {
+        match self {
+            Self::PlanTf {
+                replan_interval, ..
+            }
+            | Self::TorchScript {
+                replan_interval, ..
+            } => *replan_interval,
+            _ => 1,
+        }
+    }
+
     /// A planner for one scenario (IDM and PDM-Closed keep per-scenario state; a network
     /// is built from its file).
     pub fn make(&self) -> Result<Box<dyn Planner>> {
@@ -146,11 +221,8 @@ impl PlannerSpec {
             Self::LogReplay => Box::new(LogReplay),
             Self::Idm => Box::new(IdmPlanner::default()),
             Self::PdmClosed => Box::new(PdmClosed::default()),
-            Self::PlanTf(file) => Box::new(plantf_planner(file)?),
-            Self::TorchScript(path) => Box::new(NeuralPlanner::new(
-                TorchScriptNetwork::load(path)?,
-                MAX_BATCH,
-            )),
+            Self::PlanTf { file, .. } => Box::new(self.plantf(file)?),
+            Self::TorchScript { path, .. } => Box::new(self.torchscript(path)?),
         })
     }
 
@@ -158,13 +230,21 @@ impl PlannerSpec {
     /// iteration); `None` for the rule-based planners.
     pub fn batch_planner(&self) -> Result<Option<Box<dyn BatchPlanner>>> {
         Ok(match self {
-            Self::PlanTf(file) => Some(Box::new(plantf_planner(file)?)),
-            Self::TorchScript(path) => Some(Box::new(NeuralPlanner::new(
-                TorchScriptNetwork::load(path)?,
-                MAX_BATCH,
-            ))),
+            Self::PlanTf { file, .. } => Some(Box::new(self.plantf(file)?)),
+            Self::TorchScript { path, .. } => Some(Box::new(self.torchscript(path)?)),
             _ => None,
         })
+    }
+
+    fn plantf(&self, file: &WeightsFile) -> Result<PlanTfPlanner> {
+        Ok(plantf_planner(file)?.with_replan_interval(self.replan_interval())?)
+    }
+
+    fn torchscript(&self, path: &Path) -> Result<NeuralPlanner<TorchScriptNetwork>> {
+        Ok(
+            NeuralPlanner::new(TorchScriptNetwork::load(path)?, MAX_BATCH)
+                .with_replan_interval(self.replan_interval())?,
+        )
     }
 
     /// The planner as the RL environment's frozen planner (networks plan the batch of envs).
@@ -384,7 +464,7 @@ fn csv_field(s: &str) -> String {
 
 /// `gapsim simulate`.
 pub fn simulate(args: SimulateArgs) -> Result<ExitCode> {
-    let planner = PlannerSpec::parse(&args.planner)?;
+    let planner = PlannerSpec::parse_with_replan(&args.planner, args.replan_interval)?;
     let tracker = TrackerSpec::parse(&args.tracker)?;
     args.torch.apply([&tracker])?;
     let model = VehicleModel::from_name(&args.vehicle_model).with_context(|| {

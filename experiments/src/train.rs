@@ -32,6 +32,10 @@ pub struct TrainArgs {
     /// The frozen planner: log-replay, idm, pdm-closed, plantf:PATH or torchscript:PATH.
     #[arg(long, default_value = "log-replay")]
     planner: String,
+    /// planTF's replan interval for a network planner: plan every N iterations and follow
+    /// the last plan in between (1: every iteration, as planTF's default).
+    #[arg(long, default_value_t = 1)]
+    replan_interval: usize,
     /// Vehicle model: kinematic or dynamic.
     #[arg(long, default_value = "kinematic")]
     vehicle_model: String,
@@ -88,11 +92,18 @@ struct RunSpec {
     per_type: usize,
     suite_seed: u64,
     planner: String,
+    #[serde(default = "every_iteration")]
+    replan_interval: usize,
     num_envs: usize,
     env: EnvConfig,
     ppo: PpoConfig,
     #[serde(default)]
     init_from: Option<PathBuf>,
+}
+
+/// The replan interval of run descriptions written before it was recorded.
+fn every_iteration() -> usize {
+    1
 }
 
 /// The training env configuration: same-step autoreset (what PPO needs), random start
@@ -235,7 +246,7 @@ pub fn train(args: TrainArgs) -> Result<ExitCode> {
         "idm" => true,
         other => bail!("unknown --agents '{other}': expected log or idm"),
     };
-    let planner = PlannerSpec::parse(&args.planner)?;
+    let planner = PlannerSpec::parse_with_replan(&args.planner, args.replan_interval)?;
     let mut ppo = match args.preset.as_str() {
         "default" => PpoConfig::default(),
         "paper" => PpoConfig::paper(),
@@ -279,6 +290,7 @@ pub fn train(args: TrainArgs) -> Result<ExitCode> {
         per_type: args.per_type,
         suite_seed: args.suite_seed,
         planner: args.planner.clone(),
+        replan_interval: args.replan_interval,
         num_envs: args.num_envs,
         env: env_config.clone(),
         ppo: ppo.clone(),
@@ -364,6 +376,7 @@ pub fn train(args: TrainArgs) -> Result<ExitCode> {
         "git_revision": git_revision(),
         "suite": suite_name,
         "planner": args.planner,
+        "replan_interval": args.replan_interval,
         "num_envs": args.num_envs,
     });
     println!(

@@ -2,12 +2,15 @@
 //! a per-epoch CSV log, a loss-curve PNG and atomic checkpoints that resume exactly.
 
 use crate::chart::{line_chart, Line};
-use crate::simulate::load_scenarios;
+use crate::simulate::{load_scenarios, run_suite, PlannerSpec, TrackerSpec};
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use gapsim_env::scenario::write_atomic_bytes;
+use gapsim_env::dynamics::VehicleModel;
+use gapsim_env::scenario::{write_atomic_bytes, Scenario};
+use gapsim_env::sim::SimMode;
 use gapsim_planner::checkpoint::WeightsFile;
 use gapsim_planner::features::PerturbationMode;
+use gapsim_planner::train::stream::{generate_jobs, validation_jobs, EpochStream, StreamConfig};
 use gapsim_planner::train::{
     split_scenarios, Dataset, EpochStats, EvalStats, TrainConfig, Trainer,
 };
@@ -78,6 +81,24 @@ pub struct TrainPlannerArgs {
     /// Stop (with a checkpoint) after this many epochs of this invocation.
     #[arg(long)]
     stop_after: Option<usize>,
+    /// Train on fresh scenarios every epoch (--per-type of each type, generated one epoch
+    /// ahead while the current one trains, never a scenario of synth-test14-random or
+    /// synth-val14) instead of passes over --suite.
+    #[arg(long)]
+    stream: bool,
+    /// Threads generating the next epoch of a streamed run.
+    #[arg(long, default_value_t = 1)]
+    stream_threads: usize,
+    /// Validation scenarios of each type of a streamed run (generated once).
+    #[arg(long, default_value_t = 8)]
+    stream_val_per_type: usize,
+    /// Every this many epochs (and after the last), run the network behind LQR on
+    /// validation scenarios in closed loop and record its NR-CLS (0: never).
+    #[arg(long, default_value_t = 0)]
+    eval_every: usize,
+    /// Validation scenarios of each type in that closed-loop evaluation.
+    #[arg(long, default_value_t = 4)]
+    eval_per_type: usize,
 }
 
 /// Merges the JSON object `patch` into `base` (objects field by field).
@@ -137,20 +158,34 @@ fn config_from_args(args: &TrainPlannerArgs) -> Result<TrainConfig> {
             ),
         };
     }
+    if args.stream {
+        config.stream = Some(StreamConfig {
+            per_type: args.per_type,
+            val_per_type: args.stream_val_per_type,
+            threads: args.stream_threads,
+        });
+    }
     config.seed = args.seed;
     config.validate().context("training config")?;
     Ok(config)
 }
 
-const CSV_HEADER: &str = "epoch,step,lr,loss,ego_reg,ego_cls,agent_reg,grad_norm,perturbed,samples_per_s,val_loss,val_min_ade,val_min_fde,val_miss_rate\n";
+const CSV_HEADER: &str = "epoch,step,samples,lr,loss,ego_reg,ego_cls,agent_reg,grad_norm,perturbed,samples_per_s,build_s,val_loss,val_min_ade,val_min_fde,val_miss_rate,val_nr_cls\n";
 
-fn csv_row(e: &EpochStats, v: &Option<EvalStats>) -> String {
+fn csv_row(e: &EpochStats, v: &Option<EvalStats>, samples_seen: usize) -> String {
     let val = match v {
-        Some(v) => format!("{},{},{},{}", v.loss, v.min_ade, v.min_fde, v.miss_rate),
-        None => ",,,".into(),
+        Some(v) => format!(
+            "{},{},{},{},{}",
+            v.loss,
+            v.min_ade,
+            v.min_fde,
+            v.miss_rate,
+            v.nr_cls.map_or(String::new(), |s| s.to_string())
+        ),
+        None => ",,,,".into(),
     };
     format!(
-        "{},{},{},{},{},{},{},{},{},{:.1},{val}\n",
+        "{},{},{samples_seen},{},{},{},{},{},{},{},{:.1},{:.1},{val}\n",
         e.epoch,
         e.step,
         e.lr,
@@ -160,8 +195,79 @@ fn csv_row(e: &EpochStats, v: &Option<EvalStats>) -> String {
         e.agent_reg,
         e.grad_norm,
         e.perturbed,
-        e.samples_per_s
+        e.samples_per_s,
+        e.build_s
     )
+}
+
+/// The CSV log of a run's history (samples seen counted from the epochs' sizes).
+fn csv_log(history: &[(EpochStats, Option<EvalStats>)]) -> String {
+    let mut log = String::from(CSV_HEADER);
+    let mut seen = 0;
+    for (e, v) in history {
+        seen += e.samples;
+        log.push_str(&csv_row(e, v, seen));
+    }
+    log
+}
+
+/// The learning curve against samples seen: validation minADE, and the closed-loop NR-CLS
+/// where it was measured.
+fn learning_curve(history: &[(EpochStats, Option<EvalStats>)], out: &Path) -> Result<()> {
+    let mut seen = 0.0;
+    let mut ade = Vec::new();
+    let mut cls = Vec::new();
+    for (e, v) in history {
+        seen += e.samples as f64;
+        if let Some(v) = v {
+            ade.push((seen, v.min_ade));
+            if let Some(s) = v.nr_cls {
+                cls.push((seen, s));
+            }
+        }
+    }
+    if ade.is_empty() {
+        return Ok(());
+    }
+    line_chart(
+        &out.join("learning_curve_min_ade.png"),
+        "PlanTF: validation minADE",
+        "training samples seen",
+        "minADE [m]",
+        &[Line {
+            label: "validation minADE [m]".into(),
+            points: ade,
+        }],
+    )?;
+    if !cls.is_empty() {
+        line_chart(
+            &out.join("learning_curve_nr_cls.png"),
+            "PlanTF + LQR: closed-loop NR-CLS on validation scenarios",
+            "training samples seen",
+            "NR-CLS",
+            &[Line {
+                label: "NR-CLS".into(),
+                points: cls,
+            }],
+        )?;
+    }
+    Ok(())
+}
+
+/// NR-CLS [0, 100] of the checkpoint at `ckpt` behind LQR on `scenarios`.
+fn closed_loop(ckpt: &Path, scenarios: &[Scenario]) -> Result<f64> {
+    let planner = PlannerSpec::parse(&format!("plantf:{}", ckpt.display()))?;
+    let tracker = TrackerSpec::parse("lqr")?;
+    let model = VehicleModel::from_name("kinematic").context("kinematic model")?;
+    let run = run_suite(
+        scenarios,
+        &planner,
+        &tracker,
+        &model,
+        SimMode::ClosedLoopNonReactive,
+        "closed-loop validation",
+    )?;
+    Ok(run.final_score)
 }
 
 fn loss_curve(history: &[(EpochStats, Option<EvalStats>)], path: &Path) -> Result<()> {
@@ -197,6 +303,28 @@ fn loss_curve(history: &[(EpochStats, Option<EvalStats>)], path: &Path) -> Resul
             },
         ],
     )
+}
+
+/// log.csv, loss_curve.png and the learning curves of the run so far.
+fn write_outputs(trainer: &Trainer, out: &Path) -> Result<()> {
+    let history = &trainer.state().history;
+    write_atomic_bytes(&out.join("log.csv"), csv_log(history).as_bytes())?;
+    loss_curve(history, &out.join("loss_curve.png"))?;
+    learning_curve(history, out)
+}
+
+/// The first `n` scenarios of each type among `scenarios` (in their order).
+fn first_of_each_type(scenarios: &[&Scenario], n: usize) -> Vec<Scenario> {
+    let mut count = std::collections::HashMap::new();
+    scenarios
+        .iter()
+        .filter(|s| {
+            let c = count.entry(s.scenario_type).or_insert(0usize);
+            *c += 1;
+            *c <= n
+        })
+        .map(|s| (*s).clone())
+        .collect()
 }
 
 /// `gapsim train-planner`.
@@ -248,23 +376,50 @@ pub fn train_planner(args: TrainPlannerArgs) -> Result<ExitCode> {
     };
     let config = trainer.state().config.clone();
 
-    let (suite_name, scenarios) =
-        load_scenarios(&args.suite, args.suite_seed, Some(args.per_type))?;
-    if scenarios.is_empty() {
-        bail!("{suite_name}: no scenarios");
-    }
-    let (train_s, val_s) = split_scenarios(&scenarios, config.val_fraction, config.seed);
     let t0 = Instant::now();
-    let train = Dataset::from_scenarios(&train_s, &config.features, config.sample_every)?;
-    let val = Dataset::from_scenarios(&val_s, &config.features, config.sample_every)?;
+    // the training data: one suite split into training and validation scenarios, or a
+    // stream of fresh scenarios per epoch with a fixed validation set
+    let (source, mut fixed, mut stream, val, eval_scenarios) = match &config.stream {
+        Some(sc) => {
+            let stream = EpochStream::new(
+                config.seed,
+                sc.clone(),
+                config.features.clone(),
+                config.sample_every,
+            )?;
+            let val = stream.validation()?;
+            let eval = if args.eval_every > 0 {
+                generate_jobs(&validation_jobs(
+                    config.seed,
+                    args.eval_per_type.min(sc.val_per_type),
+                    &gapsim_planner::train::stream::reserved_seeds(),
+                ))?
+            } else {
+                Vec::new()
+            };
+            let source = format!("a stream of {} fresh scenarios per epoch", 14 * sc.per_type);
+            (source, None, Some(stream), val, eval)
+        }
+        None => {
+            let (suite_name, scenarios) =
+                load_scenarios(&args.suite, args.suite_seed, Some(args.per_type))?;
+            if scenarios.is_empty() {
+                bail!("{suite_name}: no scenarios");
+            }
+            let (train_s, val_s) = split_scenarios(&scenarios, config.val_fraction, config.seed);
+            let train = Dataset::from_scenarios(&train_s, &config.features, config.sample_every)?;
+            let val = Dataset::from_scenarios(&val_s, &config.features, config.sample_every)?;
+            let eval = first_of_each_type(&val_s, args.eval_per_type);
+            let source = format!("{suite_name} ({} training scenarios)", train.scenarios());
+            (source, Some(train), None, val, eval)
+        }
+    };
     println!(
-        "training PlanTF ({} parameters; state{}{}{}) on {suite_name}: {} samples from {} scenarios, {} validation samples from {} ({:.1} s to build), {} epochs of batch {}, {} preset, seed {}, {device:?}",
+        "training PlanTF ({} parameters; state{}{}{}) on {source}, {} validation samples from {} scenarios ({:.1} s to build), {} epochs of batch {}, {} preset, seed {}, {device:?}",
         trainer.model().num_parameters(),
         config.model.state_channel,
         if config.model.state_attn_encoder { " + SDE" } else { "" },
         if config.model.use_ego_history { " + ego history" } else { "" },
-        train.len(),
-        train.scenarios(),
         val.len(),
         val.scenarios(),
         t0.elapsed().as_secs_f64(),
@@ -273,13 +428,19 @@ pub fn train_planner(args: TrainPlannerArgs) -> Result<ExitCode> {
         args.preset,
         config.seed
     );
-    let mut log = String::from(CSV_HEADER);
-    for (e, v) in &trainer.state().history {
-        log.push_str(&csv_row(e, v));
-    }
     let mut this_run = 0;
     while trainer.state().epochs_done < config.epochs {
         let epoch = trainer.state().epochs_done;
+        let last = epoch + 1 == config.epochs;
+        let streamed = match stream.as_mut() {
+            Some(st) => Some(st.take(epoch, !last && args.stop_after != Some(this_run + 1))?),
+            None => None,
+        };
+        let train: &Dataset = match (&streamed, &mut fixed) {
+            (Some(e), _) => &e.data,
+            (None, Some(d)) => d,
+            (None, None) => unreachable!("a run has a suite or a stream"),
+        };
         let bar = ProgressBar::new(1);
         bar.set_style(
             ProgressStyle::with_template(&format!(
@@ -290,26 +451,39 @@ pub fn train_planner(args: TrainPlannerArgs) -> Result<ExitCode> {
             .context("progress template")?
             .progress_chars("=> "),
         );
-        let stats = trainer.train_epoch(&train, &mut |step, steps, loss| {
+        let mut stats = trainer.train_epoch(train, &mut |step, steps, loss| {
             bar.set_length(steps as u64);
             bar.set_position(step as u64);
             bar.set_message(format!("loss {loss:.3}"));
         })?;
         bar.finish_and_clear();
+        stats.build_s = streamed.as_ref().map_or(0.0, |e| e.build_s);
         let eval = if val.is_empty() {
             None
         } else {
             Some(trainer.evaluate(&val)?)
         };
         trainer.record(stats, eval);
-        log.push_str(&csv_row(&stats, &eval));
         trainer.save(&ckpt)?;
-        write_atomic_bytes(&args.out.join("log.csv"), log.as_bytes())?;
-        loss_curve(&trainer.state().history, &args.out.join("loss_curve.png"))?;
+        if args.eval_every > 0
+            && !eval_scenarios.is_empty()
+            && ((epoch + 1) % args.eval_every == 0 || last)
+        {
+            let score = closed_loop(&ckpt, &eval_scenarios)?;
+            trainer.record_closed_loop(score);
+            trainer.save(&ckpt)?;
+            println!(
+                "epoch {}: closed-loop NR-CLS {score:.2} behind LQR on {} validation scenarios",
+                epoch + 1,
+                eval_scenarios.len()
+            );
+        }
+        write_outputs(&trainer, &args.out)?;
         match eval {
             Some(v) => println!(
-                "epoch {}: loss {:.3} (reg {:.3}, cls {:.3}, agents {:.3}), lr {:.2e}, {:.0} samples/s; validation loss {:.3}, minADE {:.2} m, minFDE {:.2} m, miss rate {:.1} %",
+                "epoch {}: loss {:.3} (reg {:.3}, cls {:.3}, agents {:.3}), lr {:.2e}, {:.0} samples/s{}; validation loss {:.3}, minADE {:.2} m, minFDE {:.2} m, miss rate {:.1} %",
                 epoch + 1, stats.loss, stats.ego_reg, stats.ego_cls, stats.agent_reg, stats.lr, stats.samples_per_s,
+                if streamed.is_some() { format!(" ({} fresh samples, built in {:.0} s beside training)", stats.samples, stats.build_s) } else { String::new() },
                 v.loss, v.min_ade, v.min_fde, 100.0 * v.miss_rate
             ),
             None => println!("epoch {}: loss {:.3}, lr {:.2e}", epoch + 1, stats.loss, stats.lr),
@@ -320,13 +494,12 @@ pub fn train_planner(args: TrainPlannerArgs) -> Result<ExitCode> {
         }
     }
     if this_run == 0 {
-        // nothing left to train (--resume of a finished run): the log and the chart are
+        // nothing left to train (--resume of a finished run): the log and the charts are
         // written again from the checkpoint's history
-        write_atomic_bytes(&args.out.join("log.csv"), log.as_bytes())?;
-        loss_curve(&trainer.state().history, &args.out.join("loss_curve.png"))?;
+        write_outputs(&trainer, &args.out)?;
     }
     println!(
-        "wrote {} ({}), log.csv, loss_curve.png; plan with --planner plantf:{}",
+        "wrote {} ({}), log.csv, loss_curve.png, learning curves; plan with --planner plantf:{}",
         ckpt.display(),
         if trainer.state().epochs_done >= config.epochs {
             "final"

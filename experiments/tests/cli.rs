@@ -664,6 +664,34 @@ fn train_planner_resumes_and_its_checkpoint_plans_everywhere() {
         String::from_utf8_lossy(&adapter.stderr)
     );
 
+    // planTF's replan interval: a network follows its plan between replans; a rule-based
+    // planner is told it plans every iteration
+    let replan = gapsim()
+        .args(["simulate", "--suite"])
+        .arg(&scenario)
+        .arg("--planner")
+        .arg(format!("plantf:{}", ckpt.display()))
+        .args(["--tracker", "lqr", "--replan-interval", "4"])
+        .output()
+        .unwrap();
+    assert!(
+        replan.status.success(),
+        "{}",
+        String::from_utf8_lossy(&replan.stderr)
+    );
+    let rule = gapsim()
+        .args(["simulate", "--suite"])
+        .arg(&scenario)
+        .args(["--planner", "idm", "--replan-interval", "4"])
+        .output()
+        .unwrap();
+    assert!(!rule.status.success());
+    let err = String::from_utf8_lossy(&rule.stderr);
+    assert!(
+        err.contains("--replan-interval 4") && err.contains("rule-based"),
+        "{err}"
+    );
+
     let bad = gapsim()
         .args(["simulate", "--suite"])
         .arg(&scenario)
@@ -673,4 +701,54 @@ fn train_planner_resumes_and_its_checkpoint_plans_everywhere() {
     assert!(!bad.status.success());
     let err = String::from_utf8_lossy(&bad.stderr);
     assert!(err.contains("/nonexistent/plantf.safetensors"), "{err}");
+}
+
+/// `train-planner --stream`: every epoch trains on 14 fresh scenarios, the closed-loop
+/// NR-CLS on validation scenarios is recorded each epoch, and the learning curves are drawn.
+#[test]
+fn a_streamed_training_records_its_learning_curve() {
+    let d = scratch_dir("train-planner-stream");
+    let config = write(
+        &d,
+        "plantf.json",
+        r#"{"model": {"dim": 16, "encoder_depth": 1, "num_heads": 2, "num_modes": 2},
+            "epochs": 2, "batch_size": 16, "sample_every": 40}"#,
+    );
+    let o = gapsim()
+        .args(["train-planner", "--stream", "--per-type", "1"])
+        .args([
+            "--stream-val-per-type",
+            "1",
+            "--eval-every",
+            "1",
+            "--eval-per-type",
+            "1",
+        ])
+        .arg("--config")
+        .arg(&config)
+        .args(["--torch-threads", "1", "--out"])
+        .arg(d.join("run"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        out.contains("a stream of 14 fresh scenarios per epoch"),
+        "{out}"
+    );
+    let log = std::fs::read_to_string(d.join("run/log.csv")).unwrap();
+    let rows: Vec<Vec<&str>> = log
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    assert_eq!(rows.len(), 2, "{log}");
+    // 14 scenarios x 5 samples (172 training frames, one every 40) per epoch
+    assert_eq!((rows[0][2], rows[1][2]), ("70", "140"), "{log}");
+    for r in &rows {
+        let nr_cls: f64 = r[16].parse().unwrap();
+        assert!((0.0..=100.0).contains(&nr_cls), "{log}");
+    }
+    assert!(d.join("run/learning_curve_min_ade.png").is_file());
+    assert!(d.join("run/learning_curve_nr_cls.png").is_file());
 }

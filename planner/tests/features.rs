@@ -42,7 +42,7 @@ use gapsim_env::scenario::{
 use gapsim_env::sim::{Episode, SimMode};
 use gapsim_env::state::EgoState;
 use gapsim_planner::features::{
-    collate, steering_from_yaw_rate, training_frames, AugmentConfig, Augmenter, FeatureBuilder,
+    collate, steering_and_yaw_rate, training_frames, AugmentConfig, Augmenter, FeatureBuilder,
     FeatureConfig, Perturbation, PerturbationMode, SceneFeatures,
 };
 use gapsim_planner::PlannerError;
@@ -395,20 +395,52 @@ fn agents_are_the_nearest_seen_ones_sorted_with_known_ego_frame_values() {
 #[test]
 fn current_state_holds_speed_acceleration_and_the_steering_formula() {
     let x = sample(40);
+    // the heading grows 0.02 rad per 0.1 s frame: yaw rate 0.2 rad/s from the headings
     let steer = (0.2f64 * WHEEL_BASE / 10.0).atan(); // 0.061 701 6
     assert!((steer - 0.061_701_58).abs() < 1e-7);
     let want = [0.0, 0.0, 0.0, 10.0, 0.5, steer, 0.2];
     for (g, w) in x.current_state.iter().zip(want) {
-        close(*g, w, 1e-6);
+        close(*g, w, 1e-5);
     }
-    // steering is 0 below 0.2 m/s, symmetric in the sign of v, and never beyond 2 pi / 3
-    assert_eq!(steering_from_yaw_rate(0.5, 0.19, WHEEL_BASE), 0.0);
-    assert_eq!(steering_from_yaw_rate(0.5, -0.19, WHEEL_BASE), 0.0);
-    let a = steering_from_yaw_rate(0.5, 3.0, WHEEL_BASE);
-    assert!((a - (0.5f64 * WHEEL_BASE / 3.0).atan()).abs() < 1e-12);
-    assert_eq!(a, steering_from_yaw_rate(0.5, -3.0, WHEEL_BASE));
-    assert!(steering_from_yaw_rate(-50.0, 0.2, WHEEL_BASE) >= -2.0 * std::f64::consts::PI / 3.0);
-    assert!(steering_from_yaw_rate(-50.0, 0.2, WHEEL_BASE) < -1.5);
+    let at = |v: f64, heading: f64| EgoState {
+        vx: v,
+        heading,
+        yaw_rate: 7.0, // never read: planTF derives the turn from the headings
+        ..Default::default()
+    };
+    let (prev, cur) = (at(3.0, 1.0), at(3.0, 1.05));
+    // 0.05 rad in 0.1 s = 0.5 rad/s; steering atan(0.5 L / 3)
+    let (s, r) = steering_and_yaw_rate(&cur, Some(&prev), WHEEL_BASE);
+    assert!((r - 0.5).abs() < 1e-12, "{r}");
+    assert!(
+        (s - (0.5f64 * WHEEL_BASE / 3.0).atan()).abs() < 1e-12,
+        "{s}"
+    );
+    // symmetric in the sign of v; 0 below 0.2 m/s and without a previous state
+    assert_eq!(
+        steering_and_yaw_rate(&at(-3.0, 1.05), Some(&at(-3.0, 1.0)), WHEEL_BASE).0,
+        s
+    );
+    assert_eq!(
+        steering_and_yaw_rate(&at(0.19, 1.05), Some(&at(0.19, 1.0)), WHEEL_BASE),
+        (0.0, 0.0)
+    );
+    assert_eq!(
+        steering_and_yaw_rate(&at(-0.19, 1.05), Some(&at(-0.19, 1.0)), WHEEL_BASE),
+        (0.0, 0.0)
+    );
+    assert_eq!(steering_and_yaw_rate(&cur, None, WHEEL_BASE), (0.0, 0.0));
+    // across the +-pi seam the heading change is wrapped: +0.04 rad -> 0.4 rad/s
+    let (_, r) = steering_and_yaw_rate(
+        &at(3.0, -std::f64::consts::PI + 0.01),
+        Some(&at(3.0, std::f64::consts::PI - 0.03)),
+        WHEEL_BASE,
+    );
+    assert!((r - 0.4).abs() < 1e-9, "{r}");
+    // the yaw rate is clipped to +-0.95, the steering comes from the unclipped 2 rad/s
+    let (s, r) = steering_and_yaw_rate(&at(1.0, 0.2), Some(&at(1.0, 0.0)), WHEEL_BASE);
+    assert_eq!(r, 0.95);
+    assert!((s - (2.0f64 * WHEEL_BASE).atan()).abs() < 1e-12, "{s}");
 }
 
 #[test]

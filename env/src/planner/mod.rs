@@ -48,6 +48,11 @@ pub enum PlanError {
 pub struct PlannerInput<'a> {
     /// Iteration index (0-based).
     pub iteration: usize,
+    /// Iterations since the episode started (0 at its first planning step, whatever its
+    /// start iteration). From 1 on, the trajectory buffer a planner is given holds the plan it
+    /// wrote for this episode at the previous iteration (planners that replan only every few
+    /// iterations follow it in between).
+    pub episode_step: usize,
     /// Time of the iteration [us] (the scenario log's clock).
     pub time_us: i64,
     /// The scenario: map, route and (for log replay) the expert log.

@@ -311,6 +311,7 @@ impl Episode {
         };
         let input = PlannerInput {
             iteration: self.k,
+            episode_step: self.k - self.start,
             time_us: scenario.ego[frame].time_us,
             scenario,
             frame,

@@ -31,7 +31,9 @@ pub use collate::collate;
 pub use map::{CachedPolygon, MapCache, PolygonType};
 pub use scene::{FeatureBuilder, SceneFeatures, SceneTargets};
 
+use gapsim_env::geometry::wrap_angle;
 use gapsim_env::scenario::{LightState, Scenario};
+use gapsim_env::state::EgoState;
 use gapsim_env::vehicle::VehicleParameters;
 use serde::{Deserialize, Serialize};
 
@@ -134,16 +136,38 @@ pub fn light_code(state: LightState) -> u8 {
     }
 }
 
-/// The steering angle of PlanTF's ego state: `atan(yaw_rate * wheel_base / |v|)` clipped to
-/// +-2 pi / 3, and 0 when |v| < 0.2 m/s.
-pub fn steering_from_yaw_rate(yaw_rate: f64, v: f64, wheel_base: f64) -> f64 {
-    if v.abs() < 0.2 {
-        return 0.0;
+/// Time planTF assumes between two history states when it derives the yaw rate [s].
+pub const YAW_RATE_DT_S: f64 = 0.1;
+/// Below this rear-axle speed planTF's steering and yaw-rate features are 0 [m/s].
+pub const TURN_FEATURE_MIN_SPEED: f64 = 0.2;
+/// planTF clips the yaw-rate feature to +-this [rad/s].
+pub const YAW_RATE_FEATURE_LIMIT: f64 = 0.95;
+
+/// The steering angle and yaw rate of PlanTF's ego state (`current_state[5..7]`), as
+/// planTF's feature builder derives them (`calculate_additional_ego_states`): never from the
+/// state's own yaw-rate or steering fields, but from the heading change between the
+/// `previous` and the `current` history state over 0.1 s (wrapped to [-pi, pi)); both are 0
+/// when |v| < 0.2 m/s; otherwise the steering is `atan(yaw_rate * wheel_base / |v|)` (of the
+/// unclipped yaw rate; planTF's clip to +-2 pi / 3 never binds on an arctangent) and the yaw
+/// rate is clipped to +-0.95 rad/s. Without a previous state (the first frame of a log) the
+/// yaw rate is 0. `v` is the current rear-axle longitudinal velocity.
+pub fn steering_and_yaw_rate(
+    current: &EgoState,
+    previous: Option<&EgoState>,
+    wheel_base: f64,
+) -> (f64, f64) {
+    let v = current.vx;
+    if v.abs() < TURN_FEATURE_MIN_SPEED {
+        return (0.0, 0.0);
     }
-    let limit = 2.0 * std::f64::consts::PI / 3.0;
-    (yaw_rate * wheel_base / v.abs())
-        .atan()
-        .clamp(-limit, limit)
+    let yaw_rate = previous.map_or(0.0, |p| {
+        wrap_angle(current.heading - p.heading) / YAW_RATE_DT_S
+    });
+    let steering = (yaw_rate * wheel_base / v.abs()).atan();
+    (
+        steering,
+        yaw_rate.clamp(-YAW_RATE_FEATURE_LIMIT, YAW_RATE_FEATURE_LIMIT),
+    )
 }
 
 /// An SE(2) frame: expresses global points and vectors in the frame of a pose.

@@ -12,7 +12,7 @@ use gapsim_env::state::EgoState;
 
 use super::agents::{self, AgentRows, AgentStatics};
 use super::map::MapCache;
-use super::{light_code, steering_from_yaw_rate, FeatureConfig, Frame};
+use super::{light_code, steering_and_yaw_rate, FeatureConfig, Frame};
 use crate::error::PlannerError;
 
 /// Training targets of one scene: the future of each agent relative to its current pose.
@@ -451,7 +451,9 @@ impl FeatureBuilder {
             &self.statics,
             &self.selected,
         );
-        let steering = steering_from_yaw_rate(ego_now.yaw_rate, ego_now.vx, cfg.vehicle.wheel_base);
+        let previous = history.ego.len().checked_sub(2).map(|i| &history.ego[i]);
+        let (steering, yaw_rate) =
+            steering_and_yaw_rate(&ego_now, previous, cfg.vehicle.wheel_base);
         out.current_state = [
             0.0,
             0.0,
@@ -459,7 +461,7 @@ impl FeatureBuilder {
             ego_now.vx as f32,
             ego_now.ax as f32,
             steering as f32,
-            ego_now.yaw_rate as f32,
+            yaw_rate as f32,
         ];
         self.lights.fill(3);
         for (id, state) in lights {

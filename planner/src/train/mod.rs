@@ -11,6 +11,7 @@
 //! (on the CPU with the same thread count).
 
 pub mod optim;
+pub mod stream;
 
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
@@ -62,6 +63,8 @@ pub struct TrainConfig {
     pub val_fraction: f64,
     /// Seed of the initial weights, the split, the shuffles and the augmentation.
     pub seed: u64,
+    /// Train on freshly generated scenarios every epoch ([`stream`]) instead of a suite.
+    pub stream: Option<stream::StreamConfig>,
 }
 
 impl Default for TrainConfig {
@@ -88,6 +91,7 @@ impl TrainConfig {
             sample_every: 2,
             val_fraction: 0.1,
             seed: 0,
+            stream: None,
         }
     }
 
@@ -149,6 +153,9 @@ impl TrainConfig {
                 "weight_decay/grad_clip",
                 "need weight_decay >= 0 and grad_clip > 0".into(),
             );
+        }
+        if let Some(stream) = &self.stream {
+            stream.validate()?;
         }
         if self.sample_every == 0 {
             return bad("sample_every", "must be at least 1".into());
@@ -275,6 +282,13 @@ pub struct EpochStats {
     pub perturbed: f64,
     /// Samples per second.
     pub samples_per_s: f64,
+    /// Samples of the epoch.
+    #[serde(default)]
+    pub samples: usize,
+    /// Seconds the epoch's scenarios took to generate and sample (streamed runs, on the
+    /// stream's own threads while the previous epoch trained).
+    #[serde(default)]
+    pub build_s: f64,
 }
 
 /// Validation means (eval mode).
@@ -290,6 +304,10 @@ pub struct EvalStats {
     pub miss_rate: f64,
     /// Samples.
     pub samples: usize,
+    /// Closed-loop NR-CLS [0, 100] of the network behind LQR on validation scenarios, where
+    /// it was measured.
+    #[serde(default)]
+    pub nr_cls: Option<f64>,
 }
 
 /// What a checkpoint's header records of the run.
@@ -497,6 +515,8 @@ impl Trainer {
             grad_norm: sums.grad_norm / n,
             perturbed: perturbed as f64 / data.len() as f64,
             samples_per_s: data.len() as f64 / start.elapsed().as_secs_f64(),
+            samples: data.len(),
+            build_s: 0.0,
         };
         self.state.epochs_done += 1;
         Ok(stats)
@@ -505,6 +525,13 @@ impl Trainer {
     /// Records an epoch's statistics in the run's state (saved with the checkpoint).
     pub fn record(&mut self, epoch: EpochStats, eval: Option<EvalStats>) {
         self.state.history.push((epoch, eval));
+    }
+
+    /// Adds a closed-loop score to the last recorded epoch's validation statistics.
+    pub fn record_closed_loop(&mut self, nr_cls: f64) {
+        if let Some((_, eval)) = self.state.history.last_mut() {
+            eval.get_or_insert_with(EvalStats::default).nr_cls = Some(nr_cls);
+        }
     }
 
     /// Loss and ego metrics over `data` in eval mode (no augmentation).

@@ -171,6 +171,24 @@ pub fn suite_size(name: &str, per_type_override: Option<usize>) -> Result<usize,
     }
 }
 
+/// The (type, scenario seed) pairs of the suite `name` with `seed` and `per_type` scenarios
+/// of each type, in suite order: what [`generate_suite`] generates, without generating it
+/// (to keep other scenario streams clear of a suite's seeds).
+pub fn suite_jobs(name: &str, seed: u64, per_type: usize) -> Vec<(ScenarioType, u64)> {
+    let suite_seed = mix(
+        seed,
+        name.bytes()
+            .fold(0u64, |h, b| h.wrapping_mul(131).wrapping_add(b as u64)),
+    );
+    ScenarioType::ALL
+        .iter()
+        .enumerate()
+        .flat_map(|(ti, &t)| {
+            (0..per_type).map(move |i| (t, mix(suite_seed, (ti * 1_000_003 + i) as u64)))
+        })
+        .collect()
+}
+
 /// Generates a suite: `per_type` scenarios of each of the 14 types, in parallel, identical
 /// for a seed whatever the thread count. `progress(done, total)` is called as scenarios finish.
 pub fn generate_suite(
@@ -179,18 +197,7 @@ pub fn generate_suite(
     per_type: usize,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<Suite, GenerateError> {
-    let suite_seed = mix(
-        seed,
-        name.bytes()
-            .fold(0u64, |h, b| h.wrapping_mul(131).wrapping_add(b as u64)),
-    );
-    let jobs: Vec<(ScenarioType, u64)> = ScenarioType::ALL
-        .iter()
-        .enumerate()
-        .flat_map(|(ti, &t)| {
-            (0..per_type).map(move |i| (t, mix(suite_seed, (ti * 1_000_003 + i) as u64)))
-        })
-        .collect();
+    let jobs = suite_jobs(name, seed, per_type);
     let total = jobs.len();
     let done = AtomicUsize::new(0);
     let scenarios = jobs
