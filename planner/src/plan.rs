@@ -249,7 +249,7 @@ mod tests {
         let poses: Vec<[f32; 3]> = xs.iter().map(|&x| [x, 0.0, 0.0]).collect();
         let out = convert(&history, &poses);
         let st = out.states();
-        let all = [0.0, 0.0, 0.0, 0.01, 0.04, 0.09, 0.16, 0.25, 0.36];
+        let all: [f64; 9] = [0.0, 0.0, 0.0, 0.01, 0.04, 0.09, 0.16, 0.25, 0.36];
         let v_interior = |i: usize| {
             (-2.0 * all[i - 2] - all[i - 1] + all[i + 1] + 2.0 * all[i + 2]) / 10.0 / 0.1
         };
