@@ -34,7 +34,7 @@ pub(super) struct Collisions {
 /// Finds and classifies the collisions.
 pub(super) fn at_fault_collisions(ctx: &Context) -> Collisions {
     let n = ctx.len();
-    let mut first_contact = vec![None; ctx.history.agent_info.len()];
+    let mut first_contact = vec![None; ctx.agent_info.len()];
     // at-fault counts: VRUs (pedestrians, bicycles), vehicles, static objects
     let mut counts = [0usize; 3];
     let at_fault: Vec<bool> = (0..n)

@@ -1,7 +1,7 @@
 //! `drivable_area_compliance`, `driving_direction_compliance` and `speed_limit_compliance`.
 
 use super::lanes::lane_distance;
-use super::{Context, MetricResult};
+use super::{Context, MetricFailure, MetricResult};
 use crate::map::LaneKind;
 
 /// A corner this far or farther outside the drivable area is a violation [m].
@@ -96,34 +96,55 @@ pub(super) fn driving_direction(ctx: &Context) -> MetricResult {
     }
 }
 
-/// Speed above the limit of the lane the centre is in (on connectors: the largest known
-/// limit of the connector and of the lanes before and after it).
-pub(super) fn speed_limit(ctx: &Context) -> MetricResult {
+/// Speed above the limit at each sample, as nuPlan's `SpeedLimitViolationExtractor`
+/// (`speed_limit_compliance.py:124-137`): on a lane, that lane's limit; on connectors, the
+/// largest limit of their incoming and outgoing lanes (a connector's own limit is never
+/// read); no violation when any of these limits is unknown (or 0), or off-lane.
+///
+/// nuPlan's engine fails on a lane entry of several objects (its assert) and on connectors
+/// without any edge (`max` of nothing); with `strict` so does this, otherwise the first
+/// lane's limit is used and edgeless connectors have no violation.
+pub(super) fn speed_limit(ctx: &Context, strict: bool) -> Result<MetricResult, MetricFailure> {
     let map = ctx.map;
-    let series: Vec<f64> = ctx
-        .route
-        .iter()
-        .zip(ctx.ego())
-        .map(|(objects, ego)| {
-            let limit = match objects.first() {
-                None => None,
-                Some(&id) if map.lane(id).kind == LaneKind::Lane => map.lane(id).speed_limit,
-                Some(_) => objects
+    let mut series = Vec::with_capacity(ctx.len());
+    for (sample, (objects, ego)) in ctx.route.iter().zip(ctx.ego()).enumerate() {
+        let limits: Vec<Option<f64>> = match objects.as_slice() {
+            [] => Vec::new(),
+            [first, rest @ ..] if map.lane(*first).kind == LaneKind::Lane => {
+                if strict && !rest.is_empty() {
+                    return Err(MetricFailure::SeveralObjectsWithLane {
+                        sample,
+                        lane: *first,
+                        others: rest.len(),
+                    });
+                }
+                vec![map.lane(*first).speed_limit]
+            }
+            _ => {
+                let limits: Vec<Option<f64>> = objects
                     .iter()
                     .flat_map(|&id| {
                         let l = map.lane(id);
-                        l.successors
-                            .iter()
-                            .chain(&l.predecessors)
-                            .map(|&e| map.lane(e).speed_limit)
-                            .chain([l.speed_limit])
+                        l.successors.iter().chain(&l.predecessors)
                     })
-                    .flatten()
-                    .reduce(f64::max),
-            };
-            limit.map_or(0.0, |lim| (ego.speed() - lim).max(0.0))
-        })
-        .collect();
+                    .map(|&e| map.lane(e).speed_limit)
+                    .collect();
+                if strict && limits.is_empty() {
+                    return Err(MetricFailure::ConnectorWithoutEdges { sample });
+                }
+                limits
+            }
+        };
+        let known: Option<Vec<f64>> = limits
+            .into_iter()
+            .map(|l| l.filter(|&v| v != 0.0))
+            .collect();
+        let overspeed = match known.and_then(|v| v.into_iter().reduce(f64::max)) {
+            Some(limit) => (ego.speed() - limit).max(0.0),
+            None => 0.0,
+        };
+        series.push(overspeed);
+    }
     let duration_s = match (ctx.ego().first(), ctx.ego().last()) {
         (Some(a), Some(b)) => (b.time_us - a.time_us) as f64 * 1e-6,
         _ => 0.0,
@@ -134,9 +155,9 @@ pub(super) fn speed_limit(ctx: &Context) -> MetricResult {
         let loss = series.iter().sum::<f64>() * ctx.dt_s / (MAX_OVERSPEED * duration_s);
         (1.0 - loss).max(0.0)
     };
-    MetricResult {
+    Ok(MetricResult {
         name: "speed_limit_compliance",
         score,
         series,
-    }
+    })
 }

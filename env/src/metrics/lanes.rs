@@ -28,14 +28,15 @@ pub(super) fn lane_distance(map: &Map, id: u32, p: Point) -> f64 {
     }
 }
 
-/// True when `p` lies in one of the map's intersection polygons (nuPlan's INTERSECTION
-/// layer) or in a lane connector (for maps, such as imported ones, without intersection
-/// polygons).
+/// True when `p` lies in one of the map's intersection polygons: nuPlan's
+/// `is_in_layer(p, INTERSECTION)` (`time_to_collision_within_bound.py:94`, `get_route`).
+/// Lane connectors do not count, so maps without intersection polygons (imported ones)
+/// never widen the TTC candidates.
 pub(super) fn in_intersection(map: &Map, p: Point) -> bool {
     map.intersections.iter().any(|poly| {
         let b = poly.bounds();
         p[0] >= b[0] && p[0] <= b[2] && p[1] >= b[1] && p[1] <= b[3] && poly.contains(p)
-    }) || map.lanes_containing(p).any(|id| is_connector(map, id))
+    })
 }
 
 /// nuPlan's `get_current_route_objects`: the one lane containing `p` (the one whose baseline

@@ -1,8 +1,8 @@
 //! nuPlan's scenario metrics: the closed-loop score (CLS, spec section 7) and the open-loop
 //! score (OLS, spec section 8), computed from a [`SimulationHistory`] and its [`Scenario`].
 //!
-//! Every closed-loop metric reports its score and a per-iteration series (iterations
-//! 0..=N, the history's ego states). Where the spec is terse the behaviour follows
+//! Every closed-loop metric reports its score and a per-sample series (one value per
+//! history sample: nuPlan's samples, the states before each step of a run). Where the spec is terse the behaviour follows
 //! nuplan-devkit's metric code:
 //! - the ego box is centred 1.461 m ahead of the rear axle with the scenario's `ego_size`;
 //!   directions "ahead" / "behind" are measured from the rear-axle pose;
@@ -34,15 +34,16 @@ use crate::sim::{AgentInfo, SimulationHistory};
 use crate::state::EgoState;
 use crate::vehicle::VehicleParameters;
 
-/// One metric's result for a scenario: its score in [0, 1] and its per-iteration series
-/// (the quantity the metric thresholds, one value per iteration 0..=N, NaN where undefined).
+/// One metric's result for a scenario: its score in [0, 1] and its per-sample series
+/// (the quantity the metric thresholds, one value per scored history sample, NaN where
+/// undefined).
 #[derive(Debug, Clone, PartialEq)]
 pub struct MetricResult {
     /// nuPlan's metric name.
     pub name: &'static str,
     /// Score in [0, 1].
     pub score: f64,
-    /// Per-iteration series.
+    /// Per-sample series.
     pub series: Vec<f64>,
 }
 
@@ -60,7 +61,7 @@ pub struct ClosedLoopScore {
     /// Multiplier: progress ratio at least 0.2 (series: the same as the progress metric).
     pub ego_is_making_progress: MetricResult,
     /// Weight 5: progress along the expert route relative to the expert's (series: the ego's
-    /// cumulative progress along the route).
+    /// progress along the route per sample, nuPlan's time series).
     pub ego_progress_along_expert_route: MetricResult,
     /// Weight 5: time to collision above 0.95 s (series: TTC, infinite when none).
     pub time_to_collision_within_bound: MetricResult,
@@ -88,15 +89,123 @@ impl ClosedLoopScore {
     }
 }
 
+/// Why nuPlan's metric engine would fail on a history (it then scores no metric of the
+/// scenario, `metric_engine.py:116-119`).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum MetricFailure {
+    /// `speed_limit_compliance` met a route entry of several objects whose first is a lane
+    /// (nuPlan: `assert len(...) == 1`; nuPlan maps connect lanes only through connectors).
+    #[error(
+        "speed_limit_compliance: at sample {sample} the ego centre is in lane {lane} and {others} more lane(s)/connector(s) (nuPlan asserts a single lane)"
+    )]
+    SeveralObjectsWithLane {
+        /// The history sample.
+        sample: usize,
+        /// The first object, a lane.
+        lane: u32,
+        /// How many more objects the entry holds.
+        others: usize,
+    },
+    /// `speed_limit_compliance`: the ego centre is in lane connectors none of which has an
+    /// incoming or outgoing lane (nuPlan takes the `max` of no limits).
+    #[error("speed_limit_compliance: at sample {sample} the ego centre is in connectors without incoming or outgoing lanes")]
+    ConnectorWithoutEdges {
+        /// The history sample.
+        sample: usize,
+    },
+    /// `ego_progress_along_expert_route`: the expert's centre is in no lane or connector at
+    /// any state, so nuPlan's route linked list is empty and its progress computer fails.
+    #[error(
+        "ego_progress_along_expert_route: the expert's centre is never in a lane or connector"
+    )]
+    NoExpertRoute,
+}
+
 /// Computes the closed-loop score of a simulated scenario.
+///
+/// The history is scored as nuPlan's `SimulationHistory` of the same run: nuPlan records a
+/// sample only before each step, so the state reached by the last step is not scored
+/// (a run of N steps gives N samples, iterations 0..N-1), while the expert is the log from
+/// the first iteration on, one state longer (see [`score_samples`]). Where nuPlan's metric
+/// engine would fail ([`MetricFailure`]), this falls back as [`try_closed_loop_score`]
+/// documents for `lenient` scoring: the first object's speed limit, full progress.
 pub fn closed_loop_score(scenario: &Scenario, history: &SimulationHistory) -> ClosedLoopScore {
-    let ctx = Context::new(scenario, history);
+    score(scenario, &Samples::of_run(history), false).expect("lenient scoring does not fail")
+}
+
+/// Like [`closed_loop_score`], but fails where nuPlan's metric engine fails.
+pub fn try_closed_loop_score(
+    scenario: &Scenario,
+    history: &SimulationHistory,
+) -> Result<ClosedLoopScore, MetricFailure> {
+    score(scenario, &Samples::of_run(history), true)
+}
+
+/// Scores `history` as nuPlan's simulation history itself: every ego state of it is a
+/// sample (`history.ego[k]` at scenario frame `history.first_frame + k`), the expert is
+/// `scenario.ego[first_frame ..= first_frame + K]` for K samples (K + 1 states, fewer where
+/// the log ends earlier). Fails where nuPlan's metric engine fails.
+pub fn score_samples(
+    scenario: &Scenario,
+    history: &SimulationHistory,
+) -> Result<ClosedLoopScore, MetricFailure> {
+    score(scenario, &Samples::all(history), true)
+}
+
+/// The history samples the metrics read (nuPlan's `SimulationHistory.data`).
+struct Samples<'a> {
+    /// Scenario frame of sample 0.
+    first_frame: usize,
+    /// Nominal step [us].
+    dt_us: i64,
+    /// Ego state per sample.
+    ego: &'a [EgoState],
+    /// Agent attributes.
+    agent_info: &'a [AgentInfo],
+    /// Agent states per sample.
+    agents: &'a [Vec<AgentState>],
+}
+
+impl<'a> Samples<'a> {
+    /// Every state of the history.
+    fn all(h: &'a SimulationHistory) -> Self {
+        Self {
+            first_frame: h.first_frame,
+            dt_us: h.dt_us,
+            ego: &h.ego,
+            agent_info: &h.agent_info,
+            agents: &h.agents,
+        }
+    }
+
+    /// The states before each step of a recorded run (all but the last; a run without a
+    /// step keeps its one state).
+    fn of_run(h: &'a SimulationHistory) -> Self {
+        let n = if h.ego.len() > 1 {
+            h.ego.len() - 1
+        } else {
+            h.ego.len()
+        };
+        Self {
+            ego: &h.ego[..n],
+            agents: &h.agents[..n.min(h.agents.len())],
+            ..Self::all(h)
+        }
+    }
+}
+
+fn score(
+    scenario: &Scenario,
+    samples: &Samples,
+    strict: bool,
+) -> Result<ClosedLoopScore, MetricFailure> {
+    let ctx = Context::new(scenario, samples);
     let collisions = collisions::at_fault_collisions(&ctx);
     let drivable = compliance::drivable_area(&ctx);
     let direction = compliance::driving_direction(&ctx);
-    let (progress, making_progress) = progress::progress_along_route(&ctx);
+    let (progress, making_progress) = progress::progress_along_route(&ctx, strict)?;
     let ttc = ttc::time_to_collision(&ctx, &collisions);
-    let speed = compliance::speed_limit(&ctx);
+    let speed = compliance::speed_limit(&ctx, strict)?;
     let comfort = comfort::ego_is_comfortable(&ctx);
     let score = combine_cls(
         [
@@ -110,7 +219,7 @@ pub fn closed_loop_score(scenario: &Scenario, history: &SimulationHistory) -> Cl
         speed.score,
         comfort.score,
     );
-    ClosedLoopScore {
+    Ok(ClosedLoopScore {
         no_ego_at_fault_collisions: collisions.result,
         drivable_area_compliance: drivable,
         driving_direction_compliance: direction,
@@ -120,7 +229,7 @@ pub fn closed_loop_score(scenario: &Scenario, history: &SimulationHistory) -> Cl
         speed_limit_compliance: speed,
         ego_is_comfortable: comfort,
         score,
-    }
+    })
 }
 
 /// Combines metric scores as nuPlan does (exposed separately so it can be tested on its own).
@@ -143,7 +252,14 @@ pub fn combine_cls(
 struct Context<'a> {
     map: &'a Map,
     scenario: &'a Scenario,
-    history: &'a SimulationHistory,
+    /// Scenario frame of sample 0.
+    first_frame: usize,
+    /// Ego state per sample.
+    ego: &'a [EgoState],
+    /// Agent attributes.
+    agent_info: &'a [AgentInfo],
+    /// Agent states per sample.
+    agents: &'a [Vec<AgentState>],
     /// Rear axle to box centre [m].
     rear_to_center: f64,
     /// Box-centre poses.
@@ -161,11 +277,11 @@ struct Context<'a> {
 }
 
 impl<'a> Context<'a> {
-    fn new(scenario: &'a Scenario, history: &'a SimulationHistory) -> Self {
+    fn new(scenario: &'a Scenario, samples: &Samples<'a>) -> Self {
         let map = &scenario.map;
         let rear_to_center = VehicleParameters::pacifica().rear_axle_to_center;
         let [length, width] = scenario.ego_size;
-        let centers: Vec<Pose> = history
+        let centers: Vec<Pose> = samples
             .ego
             .iter()
             .map(|s| s.center(rear_to_center))
@@ -175,11 +291,14 @@ impl<'a> Context<'a> {
             .map(|&c| OrientedBox::new(c, length, width))
             .collect();
         let points: Vec<[f64; 2]> = centers.iter().map(|c| [c.x, c.y]).collect();
-        let dt_us = mean_step_us(&history.ego, history.dt_us);
+        let dt_us = mean_step_us(samples.ego, samples.dt_us);
         Self {
             map,
             scenario,
-            history,
+            first_frame: samples.first_frame,
+            ego: samples.ego,
+            agent_info: samples.agent_info,
+            agents: samples.agents,
             rear_to_center,
             route: lanes::driven_route(map, &points),
             in_one_lane: lanes::corners_in_one_lane(map, &boxes),
@@ -192,19 +311,18 @@ impl<'a> Context<'a> {
 
     /// The ego states, one per iteration.
     fn ego(&self) -> &'a [EgoState] {
-        &self.history.ego
+        self.ego
     }
 
-    /// Number of iterations (N + 1).
+    /// Number of samples.
     fn len(&self) -> usize {
-        self.history.ego.len()
+        self.ego.len()
     }
 
     /// The valid agents at iteration `k` with their index, attributes and state.
     fn agents_at(&self, k: usize) -> impl Iterator<Item = (usize, &'a AgentInfo, &'a AgentState)> {
-        let states: &'a [AgentState] = self.history.agents.get(k).map_or(&[], Vec::as_slice);
-        self.history
-            .agent_info
+        let states: &'a [AgentState] = self.agents.get(k).map_or(&[], Vec::as_slice);
+        self.agent_info
             .iter()
             .zip(states)
             .enumerate()
@@ -236,11 +354,14 @@ fn mean_step_us(states: &[EgoState], fallback_us: i64) -> f64 {
     }
 }
 
-/// The angle between the pose's heading and the direction from the pose to `p` [rad] (NaN
-/// when `p` is the pose's position), as nuPlan's `get_agent_relative_angle`.
+/// The angle between the pose's heading and the direction from the pose to `p` [rad], as
+/// nuPlan's `get_agent_relative_angle`: `arccos` of the unclamped cosine, so NaN when `p` is
+/// the pose's position or when rounding puts the cosine beyond +-1 (`idm/utils.py:30`).
 fn relative_angle(pose: &Pose, p: [f64; 2]) -> f64 {
     let (dx, dy) = (p[0] - pose.x, p[1] - pose.y);
-    let norm = dx.hypot(dy);
+    // numpy's `linalg.norm` of a 2-vector is `sqrt(dot(v, v))`, and the vector is divided
+    // by it before the dot product with the heading.
+    let norm = (dx * dx + dy * dy).sqrt();
     let (s, c) = pose.heading.sin_cos();
-    ((c * dx + s * dy) / norm).clamp(-1.0, 1.0).acos()
+    (c * (dx / norm) + s * (dy / norm)).acos()
 }

@@ -1,8 +1,15 @@
 //! `ego_progress_along_expert_route` and `ego_is_making_progress`: progress of the ego's and
-//! the expert's box centres along the scenario's route, roadblock by roadblock, as nuPlan's
+//! the expert's box centres along the expert's own route, roadblock by roadblock, as nuPlan's
 //! `PerFrameProgressAlongRouteComputer` measures it.
+//!
+//! As in nuPlan, the scenario's route is not read: the route is the lanes / connectors the
+//! expert's centre occupies (`get_route`, simplified), each roadblock it enters paired with
+//! the baseline of the first object of that visit (`route_extractor.py:199-239`), and the
+//! expert is the log from the first sample on, one state longer than the history
+//! (`abstract_scenario.py:277`).
 
-use super::{Context, MetricResult};
+use super::lanes::driven_route;
+use super::{Context, MetricFailure, MetricResult};
 use crate::geometry::{Point, Polyline};
 use crate::map::Map;
 
@@ -13,11 +20,14 @@ const PROGRESS_THRESHOLD: f64 = 2.0;
 const MIN_PROGRESS_RATIO: f64 = 0.2;
 
 /// A roadblock of the route with its reference baseline (the expert's lane in it).
+#[derive(Debug, Clone, Copy, PartialEq)]
 struct Block<'m> {
     roadblock: u32,
     baseline: &'m Polyline,
 }
 
+/// nuPlan's roadblock `contains_point`: gapsim roadblocks have no polygon, so a point is in
+/// one when it is in one of its lanes' polygons.
 fn roadblock_contains(map: &Map, roadblock: u32, p: Point) -> bool {
     map.roadblocks[roadblock as usize]
         .lanes
@@ -25,49 +35,54 @@ fn roadblock_contains(map: &Map, roadblock: u32, p: Point) -> bool {
         .any(|&l| map.lane_polygon(l).contains(p))
 }
 
-/// Both metrics: (progress along the expert route, making progress).
-pub(super) fn progress_along_route(ctx: &Context) -> (MetricResult, MetricResult) {
-    let map = ctx.map;
-    let ego: Vec<Point> = ctx.centers.iter().map(|c| [c.x, c.y]).collect();
-    let expert: Vec<Point> = ctx
-        .scenario
+/// The expert's box centres: the scenario's log from the first sample's frame on, one state
+/// more than the history where the log has it.
+fn expert_centers(ctx: &Context) -> Vec<Point> {
+    ctx.scenario
         .ego
         .iter()
-        .skip(ctx.history.first_frame)
-        .take(ctx.len())
+        .skip(ctx.first_frame)
+        .take(ctx.len() + 1)
         .map(|s| {
             let c = s.center(ctx.rear_to_center);
             [c.x, c.y]
         })
-        .collect();
-    let (ratio, series) = match route_blocks(map, &ctx.scenario.route, &expert) {
-        // No route the expert drives on: nuPlan gives the planner the full score.
-        None => (1.0, vec![f64::NAN; ego.len()]),
-        Some(blocks) => {
-            let ego_progress = per_frame_progress(&blocks, map, &ego);
-            let ego_total: f64 = ego_progress.iter().sum();
-            let expert_total: f64 = per_frame_progress(&blocks, map, &expert).iter().sum();
-            let ratio = if ego_total < -PROGRESS_THRESHOLD {
-                0.0
-            } else {
-                (ego_total.max(PROGRESS_THRESHOLD) / expert_total.max(PROGRESS_THRESHOLD)).min(1.0)
-            };
-            let series = ego_progress
-                .iter()
-                .scan(0.0, |acc, p| {
-                    *acc += p;
-                    Some(*acc)
-                })
-                .collect();
-            (ratio, series)
+        .collect()
+}
+
+/// Both metrics: (progress along the expert route, making progress). With `strict`, an
+/// expert that is never in a lane or connector fails as nuPlan does; otherwise the ratio is
+/// then 1 (NaN series).
+pub(super) fn progress_along_route(
+    ctx: &Context,
+    strict: bool,
+) -> Result<(MetricResult, MetricResult), MetricFailure> {
+    let map = ctx.map;
+    let ego: Vec<Point> = ctx.centers.iter().map(|c| [c.x, c.y]).collect();
+    let expert = expert_centers(ctx);
+    let blocks = expert_route_blocks(map, &expert);
+    let (ratio, series) = if blocks.is_empty() {
+        if strict {
+            return Err(MetricFailure::NoExpertRoute);
         }
+        (1.0, vec![f64::NAN; ego.len()])
+    } else {
+        let ego_progress = per_frame_progress(&blocks, map, &ego);
+        let ego_total: f64 = ego_progress.iter().sum();
+        let expert_total: f64 = per_frame_progress(&blocks, map, &expert).iter().sum();
+        let ratio = if ego_total < -PROGRESS_THRESHOLD {
+            0.0
+        } else {
+            (ego_total.max(PROGRESS_THRESHOLD) / expert_total.max(PROGRESS_THRESHOLD)).min(1.0)
+        };
+        (ratio, ego_progress)
     };
     let making = if ratio >= MIN_PROGRESS_RATIO {
         1.0
     } else {
         0.0
     };
-    (
+    Ok((
         MetricResult {
             name: "ego_progress_along_expert_route",
             score: ratio,
@@ -78,47 +93,35 @@ pub(super) fn progress_along_route(ctx: &Context) -> (MetricResult, MetricResult
             score: making,
             series,
         },
-    )
+    ))
 }
 
-/// The route from the first roadblock the expert is in, each with the baseline of the lane
-/// the expert first occupies in it (its first lane if the expert never enters it).
-fn route_blocks<'m>(map: &'m Map, route: &[u32], expert: &[Point]) -> Option<Vec<Block<'m>>> {
-    let route: Vec<u32> = route
-        .iter()
-        .copied()
-        .filter(|&r| {
-            (r as usize) < map.roadblocks.len() && !map.roadblocks[r as usize].lanes.is_empty()
-        })
-        .collect();
-    let start = expert
-        .iter()
-        .find_map(|&p| route.iter().position(|&r| roadblock_contains(map, r, p)))?;
-    let blocks = route[start..]
-        .iter()
-        .map(|&roadblock| {
-            let lanes = &map.roadblocks[roadblock as usize].lanes;
-            let lane = expert
-                .iter()
-                .find_map(|&p| {
-                    lanes
-                        .iter()
-                        .copied()
-                        .filter(|&l| map.lane_polygon(l).contains(p))
-                        .min_by(|&a, &b| {
-                            let da = map.lane(a).baseline.project(p).distance;
-                            let db = map.lane(b).baseline.project(p).distance;
-                            da.total_cmp(&db)
-                        })
-                })
-                .unwrap_or(lanes[0]);
-            Block {
-                roadblock,
-                baseline: &map.lane(lane).baseline,
-            }
-        })
-        .collect();
-    Some(blocks)
+/// nuPlan's expert route as roadblock / baseline pairs: `get_route` over the expert's
+/// centres, `get_route_simplified` (consecutive entries sharing an object and empty entries
+/// dropped), then one pair per change of the first object's roadblock
+/// (`get_route_baseline_roadblock_linkedlist`). Empty when the expert is never on a lane.
+fn expert_route_blocks<'m>(map: &'m Map, expert: &[Point]) -> Vec<Block<'m>> {
+    let route = driven_route(map, expert);
+    let mut simplified: Vec<&[u32]> = Vec::new();
+    for entry in route.iter().filter(|e| !e.is_empty()) {
+        let repeated = simplified
+            .last()
+            .is_some_and(|prev| prev.iter().any(|id| entry.contains(id)));
+        if !repeated {
+            simplified.push(entry);
+        }
+    }
+    let mut blocks: Vec<Block<'m>> = Vec::new();
+    for entry in simplified {
+        let lane = map.lane(entry[0]);
+        if blocks.last().is_none_or(|b| b.roadblock != lane.roadblock) {
+            blocks.push(Block {
+                roadblock: lane.roadblock,
+                baseline: &lane.baseline,
+            });
+        }
+    }
+    blocks
 }
 
 /// Progress per pose (the first 0): along the current roadblock's baseline while the pose

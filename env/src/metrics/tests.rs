@@ -7,7 +7,7 @@
 //! 4.049 m ahead of it, rear bumper 1.127 m behind); iterations are 0.1 s apart.
 
 use super::*;
-use crate::geometry::{OrientedBox, Polyline, Pose};
+use crate::geometry::{OrientedBox, Polygon, Polyline, Pose};
 use crate::map::{AreaKind, DrivableArea, Lane, LaneKind, MapData, Roadblock, RoadblockKind};
 use crate::scenario::{AgentKind, AgentTrack, Metadata, SCENARIO_FORMAT};
 use crate::trajectory::Trajectory;
@@ -159,10 +159,11 @@ fn history(ego: Vec<EgoState>, agents: Vec<(AgentInfo, Vec<AgentState>)>) -> Sim
     }
 }
 
-/// Closed-loop score of `ego` (N + 1 states) against an expert equal to it.
+/// Closed-loop score of `ego` (every state a history sample) against an expert log equal
+/// to it (so no longer than the history).
 fn cls(ego: Vec<EgoState>, agents: Vec<(AgentInfo, Vec<AgentState>)>) -> ClosedLoopScore {
     let s = scenario(ego.clone(), ego.len() - 1);
-    closed_loop_score(&s, &history(ego, agents))
+    score_samples(&s, &history(ego, agents)).expect("nuPlan's engine scores it")
 }
 
 fn close(a: f64, b: f64, tol: f64) -> bool {
@@ -319,6 +320,93 @@ fn connectors_take_the_largest_adjacent_speed_limit() {
     assert!(overspeed(16.0).iter().all(|&v| close(v, 1.0, 1e-12)));
 }
 
+/// Overspeed series and strict result of a standing-speed ego at rear x = 90 (in the
+/// connector of `connector_map`) after `edit` changes the map's lanes.
+fn connector_overspeed(v: f64, edit: impl Fn(&mut MapData)) -> Vec<f64> {
+    let states = at_positions(&[90.0; 11], v);
+    let mut s = scenario(states.clone(), 10);
+    let mut data = connector_map().data().clone();
+    edit(&mut data);
+    s.map = Map::new(data).expect("valid map");
+    score_samples(&s, &history(states, vec![]))
+        .expect("scored")
+        .speed_limit_compliance
+        .series
+}
+
+#[test]
+fn connector_speed_limit_ignores_its_own_limit() {
+    // The connector's own 20 m/s is never read: its limit stays max(10, 15) = 15, so
+    // 16 m/s is 1 m/s over (gapsim used to take max(10, 15, 20) = 20: no violation).
+    let series = connector_overspeed(16.0, |d| d.lanes[1].speed_limit = Some(20.0));
+    assert!(series.iter().all(|&v| close(v, 1.0, 1e-12)), "{series:?}");
+    // And a connector limit below its neighbours' does not lower it either.
+    let series = connector_overspeed(14.0, |d| d.lanes[1].speed_limit = Some(5.0));
+    assert!(series.iter().all(|&v| v == 0.0), "{series:?}");
+}
+
+#[test]
+fn connector_speed_limit_is_unknown_when_any_neighbour_limit_is() {
+    // Lane 2's limit unknown: nuPlan's `all(speed_limits)` fails, so no violation even at
+    // 30 m/s, 20 m/s over lane 0's 10 m/s (gapsim used to skip only the unknown one).
+    let series = connector_overspeed(30.0, |d| d.lanes[2].speed_limit = None);
+    assert!(series.iter().all(|&v| v == 0.0), "{series:?}");
+    // A limit of 0 counts as unknown too.
+    let series = connector_overspeed(30.0, |d| d.lanes[2].speed_limit = Some(0.0));
+    assert!(series.iter().all(|&v| v == 0.0), "{series:?}");
+}
+
+/// `connector_map` with a second successor of lane 0: lane 3 on the connector's place
+/// (x 64..128), a lane of roadblock 1 with a 5 m/s limit; lane 0's successors in the order
+/// given.
+fn lane_and_connector_successors(successors: Vec<u32>) -> Map {
+    let mut data = connector_map().data().clone();
+    let mut l3 = straight_lane(1, 64.0, 128.0, 0.0);
+    l3.speed_limit = Some(5.0);
+    l3.predecessors.push(0);
+    data.lanes[0].successors = successors;
+    data.roadblocks[1].lanes.push(3);
+    data.lanes.push(l3);
+    Map::new(data).expect("valid map")
+}
+
+#[test]
+fn a_lane_entry_of_several_objects_fails_like_nuplans_assert() {
+    // At 8 m/s from rear x 50 the centre leaves lane 0 into x > 64, where both successors of
+    // lane 0 (connector 1, lane 3) contain it: the route entry is lane 0's successors in
+    // order. Connector first: its edges' limits (10, 15) and lane 3's (10): max 15, no
+    // violation.
+    let states = drive(31, 50.0, 8.0, 0.0);
+    let h = history(states.clone(), vec![]);
+    let mut s = scenario(states, 30);
+    s.map = lane_and_connector_successors(vec![1, 3]);
+    let r = score_samples(&s, &h).expect("scored");
+    assert!(r.speed_limit_compliance.series.iter().all(|&v| v == 0.0));
+    // Lane first: nuPlan's `assert len(...) == 1` stops its metric engine.
+    s.map = lane_and_connector_successors(vec![3, 1]);
+    let failure = score_samples(&s, &h).expect_err("nuPlan's engine fails");
+    assert!(
+        matches!(
+            failure,
+            MetricFailure::SeveralObjectsWithLane {
+                lane: 3,
+                others: 1,
+                ..
+            }
+        ),
+        "{failure:?}"
+    );
+    // The lenient score of a run goes on with the lane's 5 m/s limit: 3 m/s over.
+    let r = closed_loop_score(&s, &h);
+    let over = r
+        .speed_limit_compliance
+        .series
+        .iter()
+        .copied()
+        .fold(0.0, f64::max);
+    assert!(close(over, 3.0, 1e-12), "{over}");
+}
+
 // ---------------------------------------------------------------------------------------
 // Drivable area
 
@@ -431,14 +519,48 @@ fn ttc_counts_crossing_traffic_only_in_intersections() {
     // In lane 0 (all corners in one lane): only tracks ahead count.
     let r = cls(states.clone(), vec![crossing(2)]);
     assert!(r.time_to_collision_within_bound.series[0].is_infinite());
-    // In the connector of `connector_map` (x 64..128): crossing tracks count.
+    // In the connector of `connector_map` (x 64..128), which has no intersection polygon:
+    // nuPlan reads only the INTERSECTION layer, so crossing tracks still do not count.
     let mut s = scenario(states.clone(), 1);
     s.map = connector_map();
     s.route = vec![0, 1, 2];
-    let r = closed_loop_score(&s, &history(states, vec![crossing(2)]));
+    let r = score_samples(&s, &history(states.clone(), vec![crossing(2)])).expect("scored");
+    assert!(r.time_to_collision_within_bound.series[0].is_infinite());
+    assert_eq!(r.time_to_collision_within_bound.score, 1.0);
+    // With an intersection polygon around the connector they do.
+    let mut data = connector_map().data().clone();
+    data.intersections = vec![Polygon::new(vec![
+        [64.0, -2.0],
+        [128.0, -2.0],
+        [128.0, 2.0],
+        [64.0, 2.0],
+    ])];
+    s.map = Map::new(data).expect("valid map");
+    let r = score_samples(&s, &history(states, vec![crossing(2)])).expect("scored");
     let ttc = &r.time_to_collision_within_bound;
     assert!(close(ttc.series[0], 0.5, 1e-9), "{:?}", ttc.series);
     assert_eq!(ttc.score, 0.0);
+}
+
+#[test]
+fn relative_angle_is_not_clamped() {
+    // 10 m straight ahead of a pose heading 0.001 rad: cos * dx/|d| + sin * dy/|d| rounds to
+    // 1 + 2^-52, and nuPlan's unclamped `np.arccos` gives NaN (neither ahead nor behind).
+    let pose = Pose::new(1.5, 2.5, 0.001);
+    let p = [1.5 + 10.0 * 0.001f64.cos(), 2.5 + 10.0 * 0.001f64.sin()];
+    let (dx, dy) = (p[0] - pose.x, p[1] - pose.y);
+    let norm = (dx * dx + dy * dy).sqrt();
+    assert_eq!(
+        0.001f64.cos() * (dx / norm) + 0.001f64.sin() * (dy / norm),
+        1.0 + f64::EPSILON
+    );
+    assert!(relative_angle(&pose, p).is_nan());
+    // Off the heading it is the plain angle.
+    assert!(close(
+        relative_angle(&Pose::new(0.0, 0.0, 0.0), [1.0, 1.0]),
+        std::f64::consts::FRAC_PI_4,
+        1e-15
+    ));
 }
 
 // ---------------------------------------------------------------------------------------
@@ -476,12 +598,8 @@ fn progress_scores(ego_xs: &[f64], expert_xs: &[f64]) -> (f64, f64, f64) {
     let expert = at_positions(expert_xs, 0.0);
     let ego_states = at_positions(ego_xs, 0.0);
     let s = scenario(expert, ego_xs.len() - 1);
-    let r = closed_loop_score(&s, &history(ego_states, vec![]));
-    let total = *r
-        .ego_progress_along_expert_route
-        .series
-        .last()
-        .expect("N + 1 values");
+    let r = score_samples(&s, &history(ego_states, vec![])).expect("scored");
+    let total = r.ego_progress_along_expert_route.series.iter().sum();
     (
         r.ego_progress_along_expert_route.score,
         r.ego_is_making_progress.score,
@@ -511,6 +629,52 @@ fn progress_ratio_examples() {
     // Driving more than 2 m backwards gives 0.
     let (ratio, making, _) = progress_scores(&positions(40.0, -0.5, 20), &positions(20.0, 1.0, 20));
     assert_eq!((ratio, making), (0.0, 0.0));
+}
+
+#[test]
+fn the_expert_is_one_state_longer_than_the_history() {
+    // Log replay of a 20-step run (rear x 20, 21, ..., 40): nuPlan scores the 20 samples
+    // before each step (19 m of progress) against the 21 logged states (20 m): 0.95.
+    let log = at_positions(&positions(20.0, 1.0, 20), 0.0);
+    let s = scenario(log.clone(), 20);
+    let r = closed_loop_score(&s, &history(log.clone(), vec![]));
+    assert_eq!(r.ego_progress_along_expert_route.series.len(), 20);
+    assert!(close(r.ego_progress_along_expert_route.score, 0.95, 1e-12));
+    // The same 21 states taken as samples themselves meet a log that ends with them: 1.
+    let r = score_samples(&s, &history(log, vec![])).expect("scored");
+    assert_eq!(r.ego_progress_along_expert_route.score, 1.0);
+}
+
+#[test]
+fn the_progress_route_is_the_experts_not_the_scenarios() {
+    // The ego stands while the expert moves 10 m in lane 0 (roadblock 0): 0.2, whatever the
+    // scenario's route says (gapsim used to walk `scenario.route` and, finding no roadblock
+    // of it the expert is in, give 1).
+    let expert = at_positions(&positions(20.0, 0.5, 20), 0.0);
+    let ego_states = at_positions(&[20.0; 21], 0.0);
+    for route in [vec![0, 1], vec![1], vec![]] {
+        let mut s = scenario(expert.clone(), 20);
+        s.route = route.clone();
+        let r = score_samples(&s, &history(ego_states.clone(), vec![])).expect("scored");
+        assert_eq!(
+            r.ego_progress_along_expert_route.score, 0.2,
+            "route {route:?}"
+        );
+    }
+    // An expert in no lane at all: nuPlan's progress computer fails.
+    let mut s = scenario(at_positions(&[-100.0; 21], 0.0), 20);
+    s.route = vec![0];
+    assert_eq!(
+        score_samples(&s, &history(ego_states.clone(), vec![])).expect_err("fails"),
+        MetricFailure::NoExpertRoute
+    );
+    // The lenient score of a run gives full progress there.
+    assert_eq!(
+        closed_loop_score(&s, &history(ego_states, vec![]))
+            .ego_progress_along_expert_route
+            .score,
+        1.0
+    );
 }
 
 // ---------------------------------------------------------------------------------------
