@@ -12,6 +12,7 @@
 //!   rounded to 8 decimals as nuPlan's `state_extractors` do; the yaw rate and yaw
 //!   acceleration are derivatives of the unwrapped heading.
 
+pub mod case;
 mod collisions;
 mod comfort;
 mod compliance;

@@ -945,3 +945,66 @@ fn open_loop_scores() {
     assert!(r.miss);
     assert_eq!(r.score, 0.0);
 }
+
+// ---------------------------------------------------------------------------------------
+// Metric conformance cases
+
+/// Writes a `gapsim-metric-case/1` file of the 21-state drive at 8 m/s in lane 0 (the
+/// scenario inline, the log one state longer than the 20 ego states) with `edit` applied.
+fn write_case(dir: &std::path::Path, edit: impl Fn(&mut serde_json::Value)) -> std::path::PathBuf {
+    let log = drive(21, 20.0, 8.0, 0.0);
+    let s = scenario(log.clone(), 20);
+    let mut v = serde_json::json!({
+        "format": case::METRIC_CASE_FORMAT,
+        "name": "drive",
+        "scenario": s,
+        "mode": case::CASE_MODE,
+        "first_frame": 0,
+        "ego_states": log[..20],
+    });
+    edit(&mut v);
+    let path = dir.join("drive.json");
+    std::fs::write(&path, v.to_string()).expect("writable");
+    path
+}
+
+#[test]
+fn a_case_with_an_inline_scenario_scores_against_an_expert_one_state_longer() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let c = case::MetricCase::load(&write_case(dir.path(), |_| {})).expect("valid case");
+    let r = c.score();
+    assert_eq!((r.inputs.ego_states, r.inputs.expert_states), (20, 21));
+    // Log replay: 19 of the expert's 20 steps of 0.8 m; everything else passes.
+    let progress = r.metrics["ego_progress_along_expert_route"].score;
+    assert!(close(progress, 0.95, 1e-12), "{progress}");
+    let want = (5.0 * 0.95 + 5.0 + 4.0 + 2.0) / 16.0;
+    assert!(close(r.score.expect("scored"), want, 1e-12));
+    // The TTC series is written with "inf" for no collision ahead.
+    assert!(r.to_json().contains("\"inf\""));
+}
+
+#[test]
+fn case_errors_name_the_file_and_the_field() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let load_err = |edit: &dyn Fn(&mut serde_json::Value)| {
+        let path = write_case(dir.path(), edit);
+        let e = case::MetricCase::load(&path)
+            .expect_err("invalid case")
+            .to_string();
+        assert!(e.contains("drive.json"), "{e}");
+        e
+    };
+    let e = load_err(&|v| v["extra"] = serde_json::json!(1));
+    assert!(e.contains("unknown field `extra`"), "{e}");
+    let e = load_err(&|v| v["ego_states"][3]["time_us"] = serde_json::json!(1));
+    assert!(e.contains("ego_states[3].time_us"), "{e}");
+    let e = load_err(&|v| v["mode"] = serde_json::json!("open_loop"));
+    assert!(e.contains("field `mode`"), "{e}");
+    let e = load_err(&|v| v["scenario"] = serde_json::json!("missing.json"));
+    assert!(
+        e.contains("field `scenario`") && e.contains("missing.json"),
+        "{e}"
+    );
+    let e = load_err(&|v| v["first_frame"] = serde_json::json!(5));
+    assert!(e.contains("field `ego_states`"), "{e}");
+}
