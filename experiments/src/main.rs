@@ -9,6 +9,7 @@ mod malloc;
 mod planner_table;
 mod plantf;
 mod scenarios;
+mod score;
 mod simulate;
 mod study;
 mod track;
@@ -35,6 +36,9 @@ enum Command {
     Track(track::TrackArgs),
     /// Run every conformance case of a folder against its expected files.
     Conformance(track::ConformanceArgs),
+    /// Score a metric conformance case as nuPlan's metric code does (or check a folder of
+    /// them against nuPlan's results).
+    Score(score::ScoreArgs),
     /// Time whole jobs (suite generation and loading, simulation, the RL environment).
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -67,6 +71,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Track(args) => track::track(args),
         Command::Conformance(args) => track::conformance(args),
+        Command::Score(args) => score::score(args),
         Command::Bench(cmd) => bench::bench(cmd),
         Command::Generate(args) => generate::generate(args),
         Command::ImportWomd(args) => scenarios::import(args),

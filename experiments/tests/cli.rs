@@ -674,3 +674,61 @@ fn train_planner_resumes_and_its_checkpoint_plans_everywhere() {
     let err = String::from_utf8_lossy(&bad.stderr);
     assert!(err.contains("/nonexistent/plantf.safetensors"), "{err}");
 }
+
+fn metric_cases() -> PathBuf {
+    std::env::var_os("GAPSIM_SHARED")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared"))
+        .join("metric_conformance")
+}
+
+#[test]
+fn score_matches_nuplan_on_the_shared_cases_and_fails_on_a_mismatch() {
+    let shared = metric_cases();
+    assert!(shared.is_dir(), "{} not found", shared.display());
+    let all = gapsim().arg("score").arg(&shared).output().unwrap();
+    let stdout = String::from_utf8_lossy(&all.stdout);
+    assert!(
+        all.status.success() && stdout.contains("20 of 20"),
+        "{stdout}"
+    );
+    // One case with nuPlan's score moved by 0.01, in a scratch folder (scenario by absolute path).
+    let d = scratch_dir("score");
+    let read = |name: &str| -> Value {
+        serde_json::from_str(&std::fs::read_to_string(shared.join(name)).unwrap()).unwrap()
+    };
+    let mut case = read("womd_4__expert.json");
+    case["scenario"] = Value::from(shared.join("scenarios/womd_4.json").to_str().unwrap());
+    let mut expected = read("womd_4__expert.nuplan.expected.json");
+    expected["score"] = Value::from(expected["score"].as_f64().unwrap() + 0.01);
+    let case_path = write(&d, "womd_4__expert.json", &case.to_string());
+    write(
+        &d,
+        "womd_4__expert.nuplan.expected.json",
+        &expected.to_string(),
+    );
+    let bad = gapsim().arg("score").arg(&d).output().unwrap();
+    let stdout = String::from_utf8_lossy(&bad.stdout);
+    assert!(
+        !bad.status.success() && stdout.contains("MISMATCH") && stdout.contains("0 of 1"),
+        "{stdout}"
+    );
+    let out = d.join("result.json");
+    let one = gapsim()
+        .arg("score")
+        .arg(&case_path)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(!one.status.success());
+    let result: Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    assert_eq!(result["format"], "gapsim-metric-result/1");
+    assert_eq!(result["inputs"]["expert_states"], 81);
+    assert!(
+        result["metrics"]["ego_progress_along_expert_route"]["score"]
+            .as_f64()
+            .unwrap()
+            < 1.0
+    );
+}
