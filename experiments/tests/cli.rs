@@ -751,6 +751,7 @@ fn a_streamed_training_records_its_learning_curve() {
     }
     assert!(d.join("run/learning_curve_min_ade.png").is_file());
     assert!(d.join("run/learning_curve_nr_cls.png").is_file());
+}
 
 fn metric_cases() -> PathBuf {
     std::env::var_os("GAPSIM_SHARED")
