@@ -4,6 +4,7 @@
 
 mod format;
 pub mod generate;
+mod import;
 pub mod womd;
 
 pub use format::{
