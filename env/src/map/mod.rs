@@ -126,6 +126,9 @@ pub enum AreaKind {
     PickupDropoff,
     /// A driveway.
     Driveway,
+    /// A road-surface outline given by an imported dataset (ScenarioNet's drivable-area
+    /// boundaries).
+    Road,
 }
 
 /// A polygon of the drivable area.

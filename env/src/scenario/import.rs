@@ -193,27 +193,30 @@ pub(crate) fn add_stop_line(d: &mut MapData, p: Point) {
         .filter(|&(_, dist)| dist < 10.0)
         .min_by(|a, b| a.1.total_cmp(&b.1));
     if let Some((i, _)) = best {
-        let l = &d.lanes[i];
-        let s = l.baseline.length();
-        let e = l.baseline.point_at(s);
-        let h = l.baseline.heading_at(s);
-        let (sn, cs) = h.sin_cos();
-        let half = l.width / 2.0;
-        let depth = 0.3;
-        let corner = |a: f64, b: f64| [e[0] + a * cs - b * sn, e[1] + a * sn + b * cs];
-        let polygon = Polygon::new(vec![
-            corner(0.0, half),
-            corner(-depth, half),
-            corner(-depth, -half),
-            corner(0.0, -half),
-        ]);
-        let id = d.stop_lines.len() as u32;
-        d.stop_lines.push(StopLine {
-            polygon,
-            lane: i as u32,
-        });
-        d.lanes[i].stop_line = Some(id);
+        let s = d.lanes[i].baseline.length();
+        stop_line_across(d, i as u32, s);
     }
+}
+
+/// Adds a stop line 0.3 m deep across `lane` ending at arc length `s`, and binds it to the lane.
+pub(crate) fn stop_line_across(d: &mut MapData, lane: u32, s: f64) {
+    let l = &d.lanes[lane as usize];
+    let s = s.clamp(0.3, l.baseline.length().max(0.3));
+    let e = l.baseline.point_at(s);
+    let h = l.baseline.heading_at(s);
+    let (sn, cs) = h.sin_cos();
+    let half = l.width / 2.0;
+    let depth = 0.3;
+    let corner = |a: f64, b: f64| [e[0] + a * cs - b * sn, e[1] + a * sn + b * cs];
+    let polygon = Polygon::new(vec![
+        corner(0.0, half),
+        corner(-depth, half),
+        corner(-depth, -half),
+        corner(0.0, -half),
+    ]);
+    let id = d.stop_lines.len() as u32;
+    d.stop_lines.push(StopLine { polygon, lane });
+    d.lanes[lane as usize].stop_line = Some(id);
 }
 
 /// The chain of roadblocks the ego log passes through. Per frame the ego keeps its lane

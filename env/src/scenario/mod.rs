@@ -5,6 +5,7 @@
 mod format;
 pub mod generate;
 mod import;
+pub mod scenarionet;
 pub mod womd;
 
 pub use format::{
