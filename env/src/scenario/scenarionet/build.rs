@@ -194,17 +194,17 @@ fn parse_track(
     };
     let mut pos = Vec::with_capacity(t);
     let mut heading = Vec::with_capacity(t);
-    for k in 0..t {
+    for (k, &ok) in valid.iter().enumerate() {
         let p = [pos_t.at(k, 0), pos_t.at(k, 1)];
         let h = head_t.at(k, 0);
-        if valid[k] && !(p[0].is_finite() && p[1].is_finite()) {
+        if ok && !(p[0].is_finite() && p[1].is_finite()) {
             return Err(field_err(
                 path,
                 format!("{pf}[{k}]"),
                 "non-finite coordinate at a valid step",
             ));
         }
-        if valid[k] && !h.is_finite() {
+        if ok && !h.is_finite() {
             return Err(field_err(
                 path,
                 format!("{hf}[{k}]"),
@@ -219,9 +219,9 @@ fn parse_track(
             let vf = join(&sf, "velocity");
             let vt = per_step(x, path, &vf, t, 2)?;
             let mut out = Vec::with_capacity(t);
-            for k in 0..t {
+            for (k, &ok) in valid.iter().enumerate() {
                 let q = [vt.at(k, 0), vt.at(k, 1)];
-                if valid[k] && !(q[0].is_finite() && q[1].is_finite()) {
+                if ok && !(q[0].is_finite() && q[1].is_finite()) {
                     return Err(field_err(
                         path,
                         format!("{vf}[{k}]"),
