@@ -11,8 +11,9 @@
 //!   ego's size swapped) is turned.
 //! - History: `metadata.current_time_index` when the file gives one after the first frame
 //!   (Waymo's "now"), else nuPlan's 2 s (21 frames) or what the log allows; the scenario
-//!   runs to the SDC's last valid frame but one, so every tracker reaches its last
-//!   iteration with a plan of at least two states.
+//!   ends 0.4 s before the SDC's last valid frame, so that the last plan still reaches the
+//!   iLQR tracker's third pose (it needs 3 at 0.2 s) and every tracker runs the scenario
+//!   to its last iteration.
 
 use super::map::build_map;
 use super::pickle::Value;
@@ -26,6 +27,7 @@ use crate::scenario::{
     AgentKind, AgentState, AgentTrack, LightState, Metadata, Scenario, ScenarioType,
     TrafficLightTrack, SCENARIO_FORMAT,
 };
+use crate::tracker::IlqrParams;
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -345,13 +347,15 @@ fn light_state(v: &Value, path: &Path, field: &str) -> Result<LightState, Import
             | "LANE_STATE_FLASHING_CAUTION"
             | "TRAFFIC_LIGHT_YELLOW" => LightState::Yellow,
             "LANE_STATE_ARROW_GO" | "LANE_STATE_GO" | "TRAFFIC_LIGHT_GREEN" => LightState::Green,
-            other => return Err(field_err(
-                path,
-                field,
-                format!(
+            other => {
+                return Err(field_err(
+                    path,
+                    field,
+                    format!(
                     "unknown light state \"{other}\" (expected LANE_STATE_* or TRAFFIC_LIGHT_*)"
                 ),
-            )),
+                ))
+            }
         },
         other => {
             return Err(field_err(
@@ -468,12 +472,24 @@ pub(crate) fn import_value(root: &Value, path: &Path) -> Result<Imported, Import
         }
         None => None,
     };
+    // The last plan must reach the iLQR tracker's third pose (2 x 0.2 s ahead).
+    let future = (2.0 * IlqrParams::default().discretization_time / 0.1).round() as usize;
+    if span < future + 2 {
+        return Err(field_err(
+            path,
+            format!("tracks.{sdc_id}.state.valid"),
+            format!(
+                "the SDC (ego) is valid over {span} 10 Hz frames, at least {} are needed",
+                future + 2
+            ),
+        ));
+    }
     let history_frames = match current {
         Some(c) => c - first,
         None => HISTORY_FRAMES,
     }
-    .min(span - 2);
-    let iterations = span - 1 - history_frames;
+    .min(span - future - 1);
+    let iterations = span - future - history_frames;
     let range = first..last + 1;
     let ego = ego_log(
         &LoggedTrack {
