@@ -834,3 +834,6 @@ fn fortran_to_c(shape: &[usize]) -> Vec<usize> {
     }
     out
 }
+
+#[cfg(test)]
+mod tests;
