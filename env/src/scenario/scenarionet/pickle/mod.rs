@@ -6,7 +6,9 @@
 //! numbers, the memo) and accepts only these globals:
 //! - `numpy.core.multiarray._reconstruct` (or numpy 2's `numpy._core.multiarray`),
 //!   `numpy.ndarray` and `numpy.dtype`: the numpy array reconstruction, for arrays of
-//!   float64, float32, bool and integer dtypes;
+//!   float64, float32, bool and integer dtypes; and `numpy.core.multiarray.scalar`, the
+//!   same dtypes' scalars (`np.float64(1.5)`, which converters leave in lists and
+//!   metadata), read as numbers;
 //! - `collections.defaultdict` with `builtins.int`: read as a plain dict.
 //!
 //! Any other global (`os.system`, `builtins.eval`, ...) and any other opcode (`INST`,
@@ -154,6 +156,7 @@ pub enum PickleError {
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Global {
     Reconstruct,
+    Scalar,
     NdArray,
     Dtype,
     DefaultDict,
@@ -329,6 +332,7 @@ impl Machine<'_> {
             ("numpy.core.multiarray" | "numpy._core.multiarray", "_reconstruct") => {
                 Ok(Global::Reconstruct)
             }
+            ("numpy.core.multiarray" | "numpy._core.multiarray", "scalar") => Ok(Global::Scalar),
             ("numpy", "ndarray") => Ok(Global::NdArray),
             ("numpy", "dtype") => Ok(Global::Dtype),
             ("collections", "defaultdict") => Ok(Global::DefaultDict),
@@ -608,6 +612,21 @@ impl Machine<'_> {
                 }
                 _ => Err(self.malformed("_reconstruct expects (numpy.ndarray, shape, dtype)")),
             },
+            Global::Scalar => match args {
+                [dt, data] => match (&self.objs[*dt], &self.objs[*data]) {
+                    (Obj::Dtype(dt), Obj::Bytes(raw)) => {
+                        let a = self.decode(*dt, &[], raw, false)?;
+                        Ok(match a.data {
+                            ArrayData::F64(v) => Obj::Float(v[0]),
+                            ArrayData::F32(v) => Obj::Float(v[0] as f64),
+                            ArrayData::Bool(v) => Obj::Bool(v[0]),
+                            ArrayData::Int(v) => Obj::Int(v[0]),
+                        })
+                    }
+                    _ => Err(self.malformed("numpy scalar expects (dtype, bytes)")),
+                },
+                _ => Err(self.malformed("numpy scalar expects (dtype, bytes)")),
+            },
             Global::Dtype => {
                 let code = args
                     .first()
@@ -705,6 +724,17 @@ impl Machine<'_> {
         let Obj::Bytes(raw) = &self.objs[*data] else {
             return Err(self.malformed("array data is not bytes (object arrays are refused)"));
         };
+        self.decode(dt, &shape, raw, fortran)
+    }
+
+    /// The elements of `raw` as an array of `shape` (a scalar for an empty shape).
+    fn decode(
+        &self,
+        dt: Dtype,
+        shape: &[usize],
+        raw: &[u8],
+        fortran: bool,
+    ) -> Result<Array, PickleError> {
         let n = shape
             .iter()
             .try_fold(1usize, |a, &d| a.checked_mul(d))
@@ -727,7 +757,7 @@ impl Machine<'_> {
         };
         // Element order: C order index -> position in the file.
         let order: Vec<usize> = if fortran && shape.len() > 1 {
-            fortran_to_c(&shape)
+            fortran_to_c(shape)
         } else {
             (0..n).collect()
         };
@@ -759,7 +789,10 @@ impl Machine<'_> {
                     .collect::<Result<_, _>>()?,
             ),
         };
-        Ok(Array { shape, data })
+        Ok(Array {
+            shape: shape.to_vec(),
+            data,
+        })
     }
 
     fn value(&self, id: usize, depth: usize, budget: &mut usize) -> Result<Value, PickleError> {

@@ -225,6 +225,27 @@ fn arrays_of_each_dtype() {
 }
 
 #[test]
+fn numpy_scalars_are_numbers() {
+    // np.float64(2.5) and np.bool_(True): scalar(dtype, raw bytes)
+    for (code, order, raw, want) in [
+        ("f8", "<", 2.5f64.to_le_bytes().to_vec(), Value::Float(2.5)),
+        ("b1", "|", vec![1], Value::Bool(true)),
+        ("i4", "<", (-7i32).to_le_bytes().to_vec(), Value::Int(-7)),
+    ] {
+        let mut v = global("numpy._core.multiarray", "scalar");
+        v.extend(global("numpy", "dtype"));
+        v.extend(short_str(code));
+        v.extend([0x89, 0x88, 0x87, b'R', b'(', b'K', 3]);
+        v.extend(short_str(order));
+        v.extend([b'N', b'N', b'N', b'K', 0, b'K', 0, b'K', 0, b't', b'b']);
+        v.extend([b'C', raw.len() as u8]);
+        v.extend(&raw);
+        v.extend([0x86, b'R']);
+        assert_eq!(parse(&p4(&v)), Ok(want));
+    }
+}
+
+#[test]
 fn wrong_shapes_and_dtypes_are_refused() {
     // 3 floats for a (2, 2) array
     let f8: Vec<u8> = [1.0f64, 2.0, 3.0]
@@ -259,7 +280,6 @@ fn os_system_and_every_other_global_are_refused() {
         ("builtins", "__import__"),
         ("subprocess", "Popen"),
         ("numpy", "load"),
-        ("numpy.core.multiarray", "scalar"),
         ("numpy.core.multiarray", "_reconstructx"),
         ("collections", "OrderedDict"),
         ("functools", "partial"),
