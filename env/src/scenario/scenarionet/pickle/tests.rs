@@ -347,10 +347,10 @@ fn truncated_and_inconsistent_input_is_an_error() {
     v.extend(u64::MAX.to_le_bytes());
     assert!(matches!(parse(&v), Err(PickleError::Truncated { .. })));
     // stack underflow, memo miss, items left at STOP, unbalanced mark
-    assert!(parse(&p4(&[b'a'])).is_err());
+    assert!(parse(&p4(b"a")).is_err());
     assert!(parse(&p4(&[b'h', 3])).is_err());
-    assert!(parse(&p4(&[b'N', b'N'])).is_err());
-    assert!(parse(&p4(&[b'(', b'N'])).is_err());
+    assert!(parse(&p4(b"NN")).is_err());
+    assert!(parse(&p4(b"(N")).is_err());
     assert!(parse(&p4(&[b'K', 1, b'K', 2, b's'])).is_err());
     // invalid UTF-8
     assert!(parse(&p4(&[0x8c, 1, 0xff])).is_err());
