@@ -5,6 +5,7 @@ mod bench;
 mod bench_planner;
 mod chart;
 mod generate;
+mod import_scenarionet;
 mod malloc;
 mod planner_table;
 mod plantf;
@@ -42,6 +43,8 @@ enum Command {
     Generate(generate::GenerateArgs),
     /// Import Waymo Open Motion scenarios (GPUDrive JSON layout).
     ImportWomd(scenarios::ImportArgs),
+    /// Import ScenarioNet datasets (nuScenes, nuPlan, Waymo, Argoverse 2, Lyft pickles).
+    ImportScenarionet(import_scenarionet::ImportScenarioNetArgs),
     /// Run a suite in closed loop (CLS) or open loop (OLS) and score it as nuPlan does.
     Simulate(simulate::SimulateArgs),
     /// The imitation-gap table: log replay behind perfect tracking, LQR, iLQR and the RL adapter.
@@ -70,6 +73,7 @@ fn main() -> ExitCode {
         Command::Bench(cmd) => bench::bench(cmd),
         Command::Generate(args) => generate::generate(args),
         Command::ImportWomd(args) => scenarios::import(args),
+        Command::ImportScenarionet(args) => import_scenarionet::import_scenarionet(args),
         Command::Scenario(cmd) => scenarios::scenario(cmd),
         Command::Simulate(args) => simulate::simulate(args),
         Command::Render(args) => scenarios::render(args),

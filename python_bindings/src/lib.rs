@@ -24,6 +24,7 @@ fn _gapsim(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(suite::load_suite, m)?)?;
     m.add_function(wrap_pyfunction!(suite::generate_suite, m)?)?;
     m.add_function(wrap_pyfunction!(suite::generate_scenario, m)?)?;
+    m.add_function(wrap_pyfunction!(suite::import_scenarionet, m)?)?;
     m.add_function(wrap_pyfunction!(suite::scenario_type_names, m)?)?;
     m.add_function(wrap_pyfunction!(simulate::simulate, m)?)?;
     m.add("STATE_FIELDS", state::STATE_FIELDS.to_vec())?;

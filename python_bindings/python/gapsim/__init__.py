@@ -10,7 +10,8 @@
 * :class:`gapsim.Tracker` and :class:`gapsim.MotionModel`: state + trajectory -> command ->
   next state, one step at a time;
 * suites: :func:`gapsim.load_suite`, :func:`gapsim.generate_suite`,
-  :func:`gapsim.generate_scenario`, :func:`gapsim.resolve_suite`.
+  :func:`gapsim.generate_scenario`, :func:`gapsim.resolve_suite`,
+  :func:`gapsim.import_scenarionet` (ScenarioNet datasets).
 
 The extension depends only on gapsim's torch-free core, so it loads whether or not torch
 was imported first. Rust errors arrive as Python exceptions with the Rust message
@@ -36,6 +37,7 @@ from gapsim._gapsim import (
     Tracker,
     generate_scenario,
     generate_suite,
+    import_scenarionet,
     load_suite,
     scenario_type_names,
 )
@@ -109,6 +111,7 @@ __all__ = [
     "TrackingVectorEnv",
     "generate_scenario",
     "generate_suite",
+    "import_scenarionet",
     "load_suite",
     "resolve_suite",
     "scenario_type_names",

@@ -60,6 +60,14 @@ def generate_suite(name: str, seed: int = 0, per_type: int | None = None) -> Sui
 def generate_scenario(scenario_type: str, seed: int) -> Suite:
     """One generated scenario of a type, as a suite of one."""
 
+def import_scenarionet(
+    path: str | PathLike[str], out_dir: str | PathLike[str] | None = None
+) -> list[str]:
+    """Imports a ScenarioNet dataset folder or scenario file with the safe pickle reader,
+    writes one scenario JSON each into ``out_dir`` (default ``scenarios``) and returns
+    their paths (each loads with :func:`load_suite`); ValueError naming the file and the
+    field otherwise."""
+
 def scenario_type_names() -> list[str]:
     """The 14 scenario types' nuPlan names."""
 
