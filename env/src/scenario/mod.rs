@@ -4,6 +4,8 @@
 
 mod format;
 pub mod generate;
+mod import;
+pub mod scenarionet;
 pub mod womd;
 
 pub use format::{
