@@ -467,7 +467,7 @@ pub fn train_planner(args: TrainPlannerArgs) -> Result<ExitCode> {
         trainer.save(&ckpt)?;
         if args.eval_every > 0
             && !eval_scenarios.is_empty()
-            && ((epoch + 1) % args.eval_every == 0 || last)
+            && ((epoch + 1).is_multiple_of(args.eval_every) || last)
         {
             let score = closed_loop(&ckpt, &eval_scenarios)?;
             trainer.record_closed_loop(score);

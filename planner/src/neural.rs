@@ -96,7 +96,7 @@ impl<N: PlanNetwork> NeuralPlanner<N> {
     /// Whether `input` is planned by the network (otherwise the previous plan in `out`,
     /// which has at least two poses after its first state, is followed).
     fn replans(&self, input: &PlannerInput<'_>, out: &Trajectory) -> bool {
-        input.episode_step % self.replan_interval == 0 || out.states().len() < 3
+        input.episode_step.is_multiple_of(self.replan_interval) || out.states().len() < 3
     }
 
     /// Follows the previous plan in `out`: its poses after the first, fitted again over the
