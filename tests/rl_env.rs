@@ -417,3 +417,109 @@ fn masked_reset_restarts_only_the_masked_envs() {
     let e = env.reset_envs(None, Some(&[true])).err().unwrap();
     assert!(e.to_string().contains("reset_mask"), "{e}");
 }
+
+/// Termination only where the issue asks for it: off road, with a penalty.
+fn off_road_config() -> EnvConfig {
+    let mut config = EnvConfig {
+        termination: TerminationConfig {
+            max_deviation_m: None,
+            collision: false,
+            off_road: true,
+            ..TerminationConfig::default()
+        },
+        ..EnvConfig::default()
+    };
+    config.reward.termination = -5.0;
+    config
+}
+
+#[test]
+fn leaving_the_road_terminates_with_the_penalty_and_a_legal_drive_does_not() {
+    let suite = scenarios(&[(ScenarioType::FollowingLaneWithLead, 5)]);
+    let mut env = VecEnv::new(suite.clone(), EnvPlanner::log_replay(), 1, off_road_config()).unwrap();
+    env.reset(0).unwrap();
+    // full steering to the right: off the road within the scenario
+    let mut ended = None;
+    for _ in 0..150 {
+        let v = env.step(&[0.2, -1.0]).unwrap();
+        if v.terminated[0] || v.truncated[0] {
+            ended = Some((v.terminated[0], v.finished[0].reason, v.finished[0].terms));
+            let terms = &env.reward_terms().unwrap()[..REWARD_TERMS];
+            assert_eq!(terms[7], -5.0, "the termination term at the last step");
+            break;
+        }
+        assert_eq!(env.reward_terms().unwrap()[7], 0.0, "no penalty before the end");
+    }
+    let (terminated, reason, terms) = ended.expect("full steering must leave the road");
+    assert!(terminated);
+    assert_eq!(reason, DoneReason::OffRoad);
+    assert_eq!(terms[7], -5.0, "the penalty is paid once");
+
+    // the same scenario driven by LQR along the log stays on the road to its end
+    let mut env = VecEnv::new(suite, EnvPlanner::log_replay(), 1, off_road_config()).unwrap();
+    let mut lqr = LqrTracker::default();
+    env.reset(0).unwrap();
+    loop {
+        let scenario = &env.scenarios()[env.scenario_index(0)];
+        let ep = env.episode(0);
+        let (now, next) = ep.step_times(scenario);
+        let command = lqr.track(now, next, ep.ego(), ep.trajectory()).unwrap();
+        let v = env.step_commands(&[command]).unwrap();
+        if let Some(s) = v.finished.first() {
+            assert_eq!(s.reason, DoneReason::EndOfScenario);
+            assert!(!v.terminated[0]);
+            assert_eq!(s.terms[7], 0.0);
+            break;
+        }
+    }
+}
+
+#[test]
+fn behind_log_replay_every_tracking_horizon_pays_the_papers_tracking_term() {
+    // log replay's plans made at consecutive steps are the same log, so every held plan
+    // predicts the same position for a time: the mean over H plans is the paper's term
+    let run = |horizon: usize| {
+        let mut config = busy_config(AutoresetMode::SameStep);
+        config.reward.tracking_horizon = horizon;
+        let mut env = VecEnv::new(small_suite(), EnvPlanner::log_replay(), 4, config).unwrap();
+        env.reset(3).unwrap();
+        let mut rewards = Vec::new();
+        let mut ends = Vec::new();
+        for step in 0..150 {
+            let a = 0.3 * ((step % 7) as f32 / 3.0 - 1.0);
+            let v = env.step(&[a, 0.1, -a, 0.0, 0.0, -0.1, a, a]).unwrap();
+            rewards.extend_from_slice(v.reward);
+            ends.extend(v.finished.iter().map(|s| (s.env, s.scenario, s.length)));
+        }
+        (rewards, ends)
+    };
+    let (paper, paper_ends) = run(1);
+    assert!(!paper_ends.is_empty(), "episodes end and restart within the run");
+    for horizon in [5, 20] {
+        let (rewards, ends) = run(horizon);
+        assert_eq!(ends, paper_ends, "horizon {horizon}");
+        for (k, (a, b)) in rewards.iter().zip(&paper).enumerate() {
+            assert!((a - b).abs() < 1e-6, "horizon {horizon}, reward {k}: {a} vs {b}");
+        }
+    }
+}
+
+#[test]
+fn bad_reward_settings_name_their_field() {
+    let check = |edit: &dyn Fn(&mut EnvConfig), field: &str| {
+        let mut config = EnvConfig::default();
+        edit(&mut config);
+        let err = VecEnv::new(small_suite(), EnvPlanner::log_replay(), 1, config)
+            .err()
+            .expect("a bad config is refused");
+        assert!(
+            matches!(&err, RlError::Config { field: f, .. } if *f == field),
+            "{err}"
+        );
+        assert!(err.to_string().contains(field), "{err}");
+    };
+    check(&|c| c.reward.tracking_horizon = 0, "reward.tracking_horizon");
+    check(&|c| c.reward.tracking_horizon = 21, "reward.tracking_horizon");
+    check(&|c| c.reward.comfort = f64::NAN, "reward.comfort");
+    check(&|c| c.reward.termination = f64::INFINITY, "reward.termination");
+}

@@ -295,7 +295,7 @@ impl PyVecEnv {
     /// The output buffers as read-only numpy views of the Rust memory (no copy), valid
     /// after the first `reset` and overwritten by every `reset` and `step`: a dict of `obs`
     /// (N x D float32), `final_obs` (N x D), `reward` (N float32), `terminated`,
-    /// `truncated` (N bool) and `reward_terms` (N x 6 float32).
+    /// `truncated` (N bool) and `reward_terms` (N x 8 float32).
     fn buffers<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyDict>> {
         let this = slf.get();
         let b = *this

@@ -11,13 +11,20 @@
 use super::savgol::{phase_unwrap, round8, savgol};
 use super::{Context, MetricResult};
 
-const MIN_LON_ACCEL: f64 = -4.05;
-const MAX_LON_ACCEL: f64 = 2.40;
-const MAX_ABS_LAT_ACCEL: f64 = 4.89;
-const MAX_ABS_YAW_RATE: f64 = 0.95;
-const MAX_ABS_YAW_ACCEL: f64 = 1.93;
-const MAX_ABS_LON_JERK: f64 = 4.13;
-const MAX_ABS_MAG_JERK: f64 = 8.37;
+/// Lower bound of the box-centre longitudinal acceleration [m/s^2].
+pub const MIN_LON_ACCEL: f64 = -4.05;
+/// Upper bound of the box-centre longitudinal acceleration [m/s^2].
+pub const MAX_LON_ACCEL: f64 = 2.40;
+/// Bound of the absolute lateral acceleration [m/s^2].
+pub const MAX_ABS_LAT_ACCEL: f64 = 4.89;
+/// Bound of the absolute yaw rate [rad/s].
+pub const MAX_ABS_YAW_RATE: f64 = 0.95;
+/// Bound of the absolute yaw acceleration [rad/s^2].
+pub const MAX_ABS_YAW_ACCEL: f64 = 1.93;
+/// Bound of the absolute longitudinal jerk [m/s^3].
+pub const MAX_ABS_LON_JERK: f64 = 4.13;
+/// Bound of the absolute jerk of the acceleration magnitude [m/s^3].
+pub const MAX_ABS_MAG_JERK: f64 = 8.37;
 
 fn smoothed_accel(a: &[f64]) -> Vec<f64> {
     savgol(a, 8, 2, 0, 1.0).into_iter().map(round8).collect()

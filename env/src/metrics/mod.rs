@@ -14,7 +14,7 @@
 
 pub mod case;
 mod collisions;
-mod comfort;
+pub mod comfort;
 mod compliance;
 mod lanes;
 mod ols;

@@ -3,6 +3,9 @@
 //! field has the default documented in `docs/rl-env.md`; the whole struct is serde so that
 //! checkpoints and the Python bindings carry it.
 
+#[cfg(doc)]
+use super::comfort_excess;
+use super::MAX_TRACKING_HORIZON;
 use super::{AutoresetMode, RlError};
 use crate::dynamics::{ActuatorConfig, VehicleModel};
 use serde::{Deserialize, Serialize};
@@ -80,6 +83,18 @@ pub struct RewardWeights {
     pub yaw_rate: f64,
     /// Yaw-rate bound [rad/s].
     pub yaw_rate_threshold: f64,
+    /// Number of plans the tracking term compares the ego with (1 = the paper's: the
+    /// current plan's position for the time the step lands on). With H > 1 the term is
+    /// the mean of `exp(-tracking_scale * d_j)` over the positions that the plans made
+    /// j = 0..H-1 steps earlier predicted for that time, so that consistent intent pays
+    /// and one plan's jitter does not (at most [`MAX_TRACKING_HORIZON`]).
+    pub tracking_horizon: usize,
+    /// Weight of the continuous comfort penalty [`comfort_excess`] (nuPlan's six bounds;
+    /// 0 = off, the paper's).
+    pub comfort: f64,
+    /// Reward added at a step that terminates the episode (deviation, at-fault collision,
+    /// off road; 0 = none, the paper's).
+    pub termination: f64,
 }
 
 impl Default for RewardWeights {
@@ -95,6 +110,9 @@ impl Default for RewardWeights {
             jerk_threshold: 4.0,
             yaw_rate: -0.5,
             yaw_rate_threshold: 0.95,
+            tracking_horizon: 1,
+            comfort: 0.0,
+            termination: 0.0,
         }
     }
 }
@@ -276,6 +294,8 @@ impl EnvConfig {
             ("reward.accel_limit", r.accel_limit),
             ("reward.jerk_limit", r.jerk_limit),
             ("reward.yaw_rate", r.yaw_rate),
+            ("reward.comfort", r.comfort),
+            ("reward.termination", r.termination),
         ] {
             if !v.is_finite() {
                 return Err(bad(name, format!("must be finite, got {v}")));
@@ -285,6 +305,15 @@ impl EnvConfig {
         positive("reward.accel_threshold", r.accel_threshold)?;
         positive("reward.jerk_threshold", r.jerk_threshold)?;
         positive("reward.yaw_rate_threshold", r.yaw_rate_threshold)?;
+        if !(1..=MAX_TRACKING_HORIZON).contains(&r.tracking_horizon) {
+            return Err(bad(
+                "reward.tracking_horizon",
+                format!(
+                    "must lie in 1..={MAX_TRACKING_HORIZON} plans, got {}",
+                    r.tracking_horizon
+                ),
+            ));
+        }
         if let Some(d) = self.termination.max_deviation_m {
             positive("termination.max_deviation_m", d)?;
         }

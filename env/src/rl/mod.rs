@@ -23,7 +23,9 @@ pub use config::{
 pub use observation::{
     observation_layout, observation_size, tracking_observation, OBSERVATION_VERSION,
 };
-pub use reward::{RewardTerms, REWARD_TERMS, REWARD_TERM_NAMES};
+pub use reward::{
+    comfort_excess, RewardInput, RewardTerms, MAX_TRACKING_HORIZON, REWARD_TERMS, REWARD_TERM_NAMES,
+};
 pub use vec_env::{EnvPlanner, PlannerFactory, VecEnv};
 
 use thiserror::Error;

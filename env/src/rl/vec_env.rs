@@ -5,7 +5,8 @@
 use super::observation::{plan_offsets_us, write_observation, ObservationInput};
 use super::{
     observation_layout, observation_size, AutoresetMode, DoneReason, EnvConfig, EpisodeOrder,
-    EpisodeStats, RewardTerms, RlError, StepView, VectorEnv, REWARD_TERMS,
+    EpisodeStats, RewardInput, RewardTerms, RlError, StepView, VectorEnv, MAX_TRACKING_HORIZON,
+    REWARD_TERMS,
 };
 use crate::dynamics::{Actuator, Command, MotionModel, VehicleModel};
 use crate::geometry::{wrap_angle, OrientedBox, Pose};
@@ -90,9 +91,69 @@ struct Shared<'a> {
     failed: AtomicBool,
 }
 
+/// The positions that the last plans predicted for the steps after they were made (the
+/// targets of a tracking horizon longer than one plan), in a fixed ring: no allocation.
+struct PlanMemory {
+    /// `predictions[p][k]`: plan `p`'s position for `k + 1` steps after its time (NaN where
+    /// the plan ended before).
+    predictions: [[[f64; 2]; MAX_TRACKING_HORIZON]; MAX_TRACKING_HORIZON],
+    /// The ring slot of the newest plan.
+    newest: usize,
+    /// Plans held (at most the horizon).
+    len: usize,
+}
+
+impl PlanMemory {
+    fn new() -> Self {
+        Self {
+            predictions: [[[f64::NAN; 2]; MAX_TRACKING_HORIZON]; MAX_TRACKING_HORIZON],
+            newest: 0,
+            len: 0,
+        }
+    }
+
+    fn clear(&mut self) {
+        self.len = 0;
+    }
+
+    /// Records a plan made at `now` (`predict`: its position for a time, `None` past its
+    /// end) for `horizon` steps of `step_us` each, as the newest of at most `horizon` plans.
+    fn record(
+        &mut self,
+        now: i64,
+        step_us: i64,
+        horizon: usize,
+        predict: impl Fn(i64) -> Option<[f64; 2]>,
+    ) {
+        self.newest = (self.newest + 1) % MAX_TRACKING_HORIZON;
+        self.len = (self.len + 1).min(horizon);
+        for (k, p) in self.predictions[self.newest][..horizon].iter_mut().enumerate() {
+            *p = predict(now + (k as i64 + 1) * step_us).unwrap_or([f64::NAN; 2]);
+        }
+    }
+
+    /// Distances from `(x, y)` to what the held plans predicted for the next step's time,
+    /// newest first, into `out`; returns how many (plans whose prediction ended are
+    /// skipped).
+    fn deviations(&self, x: f64, y: f64, out: &mut [f64; MAX_TRACKING_HORIZON]) -> usize {
+        let mut n = 0;
+        for age in 0..self.len {
+            let p = (self.newest + MAX_TRACKING_HORIZON - age) % MAX_TRACKING_HORIZON;
+            let [px, py] = self.predictions[p][age];
+            if px.is_finite() && py.is_finite() {
+                out[n] = (x - px).hypot(y - py);
+                n += 1;
+            }
+        }
+        n
+    }
+}
+
 /// One env: its episode and the bookkeeping of the episode in progress.
 struct Slot {
     episode: Episode,
+    /// The last plans' predictions (used when `reward.tracking_horizon` > 1).
+    plans: Box<PlanMemory>,
     planner: Option<Box<dyn Planner>>,
     actuator: Actuator,
     rng: ChaCha8Rng,
@@ -135,6 +196,7 @@ impl Slot {
             .unwrap_or(0);
         Ok(Self {
             episode: Episode::with_capacity(agents, lights, PLAN_STATES),
+            plans: Box::new(PlanMemory::new()),
             planner: None,
             actuator: Actuator::new(config.actuator).map_err(|e| RlError::Config {
                 field: "actuator",
@@ -181,6 +243,7 @@ impl Slot {
                     self.episode_return = 0.0;
                     self.length = 0;
                     self.term_sums = [0.0; REWARD_TERMS];
+                    self.plans.clear();
                     self.needs_reset = false;
                     return Ok(());
                 }
@@ -341,7 +404,15 @@ impl Slot {
         terms: &mut [f32],
     ) -> Option<(DoneReason, Option<String>)> {
         let scenario = &sh.scenarios[self.scenario];
+        let config = sh.config;
         let (now, next) = self.episode.step_times(scenario);
+        let horizon = config.reward.tracking_horizon;
+        if horizon > 1 {
+            let plan = self.episode.plan_view();
+            self.plans.record(now, next - now, horizon, |t| {
+                plan.pose_at(t).ok().map(|p| [p.x, p.y])
+            });
+        }
         let prev = *self.episode.ego();
         let applied = self.actuator.apply(command);
         let state = sh.model.propagate(&prev, applied, next - now);
@@ -353,15 +424,37 @@ impl Slot {
             Ok(p) => (state.x - p.x).hypot(state.y - p.y),
             Err(e) => return Some((DoneReason::Failure, Some(e.to_string()))),
         };
-        let config = sh.config;
+        let mut deviations = [deviation; MAX_TRACKING_HORIZON];
+        let held = if horizon > 1 {
+            self.plans.deviations(state.x, state.y, &mut deviations)
+        } else {
+            1
+        };
+        let t = &config.termination;
+        let done = if t.max_deviation_m.is_some_and(|d| deviation > d) {
+            Some((DoneReason::Deviation, None))
+        } else if t.collision && at_fault_collision(&state, &self.episode, scenario, sh) {
+            Some((DoneReason::Collision, None))
+        } else if t.off_road && off_road(&state, scenario, &sh.vehicle, t.off_road_margin_m) {
+            Some((DoneReason::OffRoad, None))
+        } else if self.episode.is_over() {
+            Some((DoneReason::EndOfScenario, None))
+        } else {
+            None
+        };
         let step_terms = RewardTerms::compute(
             &config.reward,
-            deviation,
-            u,
-            self.prev_action,
-            &state,
-            prev.ax,
-            us_to_s(next - now),
+            &RewardInput {
+                // the current plan's own prediction is always held (its first entry)
+                deviations: &deviations[..held.max(1)],
+                u,
+                u_prev: self.prev_action,
+                state: &state,
+                prev: &prev,
+                dt: us_to_s(next - now),
+                rear_axle_to_center: sh.vehicle.rear_axle_to_center,
+                terminated: done.as_ref().is_some_and(|(r, _)| r.is_termination()),
+            },
         );
         let total = step_terms.total();
         *reward = total as f32;
@@ -372,18 +465,7 @@ impl Slot {
         }
         self.length += 1;
         self.prev_action = u;
-        let t = &config.termination;
-        if t.max_deviation_m.is_some_and(|d| deviation > d) {
-            Some((DoneReason::Deviation, None))
-        } else if t.collision && at_fault_collision(&state, &self.episode, scenario, sh) {
-            Some((DoneReason::Collision, None))
-        } else if t.off_road && off_road(&state, scenario, &sh.vehicle, t.off_road_margin_m) {
-            Some((DoneReason::OffRoad, None))
-        } else if self.episode.is_over() {
-            Some((DoneReason::EndOfScenario, None))
-        } else {
-            None
-        }
+        done
     }
 
     fn observe(&self, sh: &Shared, out: &mut [f32]) {
@@ -872,5 +954,45 @@ impl VectorEnv for VecEnv {
             );
         }
         self.checked_step()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn plan_memory_reads_what_each_plan_predicted_for_the_step() {
+        // two consecutive plans at 10 Hz: the one made at t = 0 drives along x at 10 m/s,
+        // the one made at t = 0.1 s at 9 m/s from x = 1.1
+        let step = 100_000;
+        let mut m = PlanMemory::new();
+        let mut out = [0.0; MAX_TRACKING_HORIZON];
+        m.record(0, step, 3, |t| Some([10.0 * us_to_s(t), 0.0]));
+        // the step 0 -> 0.1 s lands at x = 0.9: 0.1 m short of the only plan's 1.0
+        assert_eq!(m.deviations(0.9, 0.0, &mut out), 1);
+        assert!((out[0] - 0.1).abs() < 1e-12);
+        m.record(step, step, 3, |t| Some([1.1 + 9.0 * us_to_s(t - step), 0.0]));
+        // the step 0.1 -> 0.2 s lands at x = 2.0: the new plan predicted 2.0, the old 2.0
+        // too; at x = 1.9 both are 0.1 m away
+        assert_eq!(m.deviations(1.9, 0.0, &mut out), 2);
+        assert!((out[0] - 0.1).abs() < 1e-12 && (out[1] - 0.1).abs() < 1e-12);
+        m.record(2 * step, step, 3, |t| {
+            (t <= 2 * step + step).then(|| [2.0 + 5.0 * us_to_s(t - 2 * step), 1.0])
+        });
+        // for t = 0.3 s: newest 2.5 (y 1), the 0.1 s plan 2.9, the 0 s plan 3.0
+        assert_eq!(m.deviations(3.0, 0.0, &mut out), 3);
+        let want = [0.5f64.hypot(1.0), 0.1, 0.0];
+        for (got, want) in out[..3].iter().zip(want) {
+            assert!((got - want).abs() < 1e-12, "{got} vs {want}");
+        }
+        // a fourth plan that ends at once: the horizon holds 3 so the 0 s plan drops out,
+        // and the predictions that ended (the new plan's, the 0.2 s plan's for 0.4 s) are
+        // skipped: only the 0.1 s plan's 3.8 remains
+        m.record(3 * step, step, 3, |_| None);
+        assert_eq!(m.deviations(3.5, 0.0, &mut out), 1);
+        assert!((out[0] - 0.3).abs() < 1e-12, "{}", out[0]);
+        m.clear();
+        assert_eq!(m.deviations(3.5, 0.0, &mut out), 0);
     }
 }
