@@ -62,6 +62,11 @@ pub struct TrainPlannerArgs {
     /// perturbed pose), no-renormalize (perturb the current state only) or off.
     #[arg(long)]
     augmentation: Option<String>,
+    /// Re-plan the first N ego target poses of a perturbed sample as a drivable path from
+    /// the perturbed state to the expert's pose at step N (0: the expert's future
+    /// unchanged, planTF's; 20 = 2 s).
+    #[arg(long)]
+    refine_steps: Option<usize>,
     /// Training seed (weights, split, shuffles, augmentation).
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -157,6 +162,9 @@ fn config_from_args(args: &TrainPlannerArgs) -> Result<TrainConfig> {
                 "unknown --augmentation '{other}': expected renormalize, no-renormalize or off"
             ),
         };
+    }
+    if let Some(n) = args.refine_steps {
+        config.augmentation.refine_steps = n;
     }
     if args.stream {
         config.stream = Some(StreamConfig {

@@ -891,6 +891,60 @@ fn a_perturbed_box_that_collides_is_skipped() {
 }
 
 #[test]
+fn refined_targets_start_at_the_perturbed_state_and_join_the_expert_at_step_n() {
+    let orig = sample(40);
+    let mut plain = orig.clone();
+    assert!(augmenter(PerturbationMode::Renormalize, 1.0).apply(&mut plain, &P));
+    let refined_aug = Augmenter::new(
+        AugmentConfig {
+            probability: 1.0,
+            refine_steps: 20,
+            ..AugmentConfig::default()
+        },
+        &FeatureConfig::default(),
+    );
+    let mut x = orig.clone();
+    assert!(refined_aug.apply(&mut x, &P));
+    x.check().unwrap();
+    let target = |s: &SceneFeatures, f: usize| s.target_at(0, f).unwrap().0;
+    // from step 19 (2 s) on, the expert's future as plain re-normalisation gives it
+    for f in 19..80 {
+        assert_eq!(target(&x, f), target(&plain, f), "future step {f}");
+    }
+    // the first pose: 0.1 s from the origin at the perturbed speed and acceleration, close
+    // to (v 0.1 + a 0.005, 0); plain re-normalisation's is the snap back to the expert
+    let v = f64::from(x.current_state[3]);
+    let a = f64::from(x.current_state[4]);
+    let first = target(&x, 0);
+    assert!(
+        (f64::from(first[0]) - (0.1 * v + 0.005 * a)).abs() < 0.02,
+        "{first:?} at v {v}, a {a}"
+    );
+    assert!(f64::from(first[1]).abs() < 0.02 && f64::from(first[2]).abs() < 0.05, "{first:?}");
+    let snap = target(&plain, 0);
+    assert!(f64::from(snap[1]).abs() > 0.3, "plain target snaps back: {snap:?}");
+    // steps between move on smoothly: no pose-to-pose jump larger than the end's spacing
+    let step = |s: &SceneFeatures, f: usize| {
+        let (p, q) = (target(s, f), target(s, f + 1));
+        f64::from(q[0] - p[0]).hypot(f64::from(q[1] - p[1]))
+    };
+    let largest = (0..19).map(|f| step(&x, f)).fold(0.0, f64::max);
+    assert!(largest < 2.0 * step(&x, 19).max(0.1 * v), "largest step {largest}");
+    // no refinement when the sample was not perturbed
+    let mut y = orig.clone();
+    assert!(!Augmenter::new(
+        AugmentConfig {
+            mode: PerturbationMode::Off,
+            refine_steps: 20,
+            ..AugmentConfig::default()
+        },
+        &FeatureConfig::default()
+    )
+    .apply(&mut y, &P));
+    assert_eq!(y.target, orig.target);
+}
+
+#[test]
 fn augmentation_is_drawn_with_its_probability_and_is_deterministic() {
     let orig = sample(40);
     // probability 0 or mode off: never

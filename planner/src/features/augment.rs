@@ -17,6 +17,15 @@
 //!   a and steering and the ego's current pose (agent row 0, last step: position and
 //!   heading) change; the frame, `current_state`'s x, y, yaw and the targets stay.
 //! - [`PerturbationMode::Off`]: nothing changes.
+//!
+//! With `refine_steps` N > 0 (off in planTF, which keeps the expert's future unchanged), a
+//! re-normalised sample's first N ego target poses are replaced by a path that a vehicle
+//! can drive from the perturbed state back to the expert: per axis a quintic polynomial
+//! from the perturbed pose (position 0, velocity (v', 0), acceleration (a', 0)) to the
+//! expert's target at step N (its position and the velocity and acceleration of its
+//! central differences), headings along the path's direction (linearly blended where it
+//! moves slower than 0.2 m/s). Without it the network learns a snap back of up to 1 m and
+//! 0.35 rad within the first 0.1 s, which perfect tracking then drives.
 
 use gapsim_env::geometry::{wrap_angle, OrientedBox, Pose};
 use rand::{Rng, RngExt};
@@ -79,6 +88,9 @@ pub struct AugmentConfig {
     pub probability: f64,
     /// Noise half widths.
     pub noise: StateNoise,
+    /// Ego target poses re-planned from the perturbed state (0: the expert's future
+    /// unchanged, as planTF; see the module docs).
+    pub refine_steps: usize,
 }
 
 impl Default for AugmentConfig {
@@ -87,6 +99,7 @@ impl Default for AugmentConfig {
             mode: PerturbationMode::default(),
             probability: 0.5,
             noise: StateNoise::default(),
+            refine_steps: 0,
         }
     }
 }
@@ -196,6 +209,10 @@ impl Augmenter {
                 sample.agent_heading[k] = 0.0;
                 sample.agent_velocity[2 * k] = v as f32;
                 sample.agent_velocity[2 * k + 1] = body_vy as f32;
+                if self.config.refine_steps > 0 {
+                    let a = f64::from(sample.current_state[4]);
+                    refine_target(sample, self.config.refine_steps, v, a);
+                }
             }
         }
         true
@@ -315,4 +332,108 @@ pub fn renormalize(sample: &mut SceneFeatures, pose: [f64; 3], valid_box: f64) {
         sample.origin[1] + o[1],
         sample.origin[2] + pose[2],
     ];
+}
+
+/// Future step length of the targets [s] (10 Hz).
+const TARGET_DT: f64 = 0.1;
+/// Below this speed a refined pose's heading is blended, not taken from the path.
+const REFINE_MIN_SPEED: f64 = 0.2;
+
+/// Replaces the ego's first `steps` target poses (future steps 0..steps-1, 0.1 s apart) by
+/// a quintic path from the origin at speed `v` and acceleration `a` along x to the target
+/// at step `steps` (see the module docs). Leaves the target unchanged when that step or its
+/// neighbours (for the end velocity and acceleration) are not valid.
+pub fn refine_target(sample: &mut SceneFeatures, steps: usize, v: f64, a: f64) {
+    let Some(t) = &mut sample.target else {
+        return;
+    };
+    let fs = t.future_steps;
+    // the end state from central differences at step n = steps (0-based: index steps - 1)
+    let end = steps - 1;
+    if end + 1 >= fs || !(end.saturating_sub(1)..=end + 1).all(|k| t.valid[k]) {
+        return;
+    }
+    let xy = |k: Option<usize>, axis: usize| match k {
+        Some(k) => f64::from(t.target[3 * k + axis]),
+        None => 0.0, // the current pose, the origin
+    };
+    let before = end.checked_sub(1);
+    let duration = steps as f64 * TARGET_DT;
+    let mut coef = [[0.0; 6]; 2];
+    for (axis, c) in coef.iter_mut().enumerate() {
+        let (p0, p1, p2) = (xy(before, axis), xy(Some(end), axis), xy(Some(end + 1), axis));
+        let (v1, a1) = (
+            (p2 - p0) / (2.0 * TARGET_DT),
+            (p2 - 2.0 * p1 + p0) / (TARGET_DT * TARGET_DT),
+        );
+        let (v0, a0) = if axis == 0 { (v, a) } else { (0.0, 0.0) };
+        *c = quintic(0.0, v0, a0, p1, v1, a1, duration);
+    }
+    let end_heading = f64::from(t.target[3 * end + 2]);
+    for k in 0..end {
+        let time = (k + 1) as f64 * TARGET_DT;
+        let [x, y] = [eval(&coef[0], time, 0), eval(&coef[1], time, 0)];
+        let [dx, dy] = [eval(&coef[0], time, 1), eval(&coef[1], time, 1)];
+        let heading = if dx.hypot(dy) >= REFINE_MIN_SPEED {
+            dy.atan2(dx)
+        } else {
+            end_heading * time / duration
+        };
+        t.target[3 * k] = x as f32;
+        t.target[3 * k + 1] = y as f32;
+        t.target[3 * k + 2] = wrap_angle(heading) as f32;
+    }
+}
+
+/// Coefficients c0..c5 of the quintic with the given position, velocity and acceleration
+/// at 0 and at `t`.
+fn quintic(p0: f64, v0: f64, a0: f64, p1: f64, v1: f64, a1: f64, t: f64) -> [f64; 6] {
+    let (t2, t3) = (t * t, t * t * t);
+    let (t4, t5) = (t3 * t, t3 * t2);
+    // the three conditions at t on c3, c4, c5 after the ones at 0 fix c0, c1, c2
+    let d0 = p1 - (p0 + v0 * t + 0.5 * a0 * t2);
+    let d1 = v1 - (v0 + a0 * t);
+    let d2 = a1 - a0;
+    [
+        p0,
+        v0,
+        0.5 * a0,
+        (20.0 * d0 - 8.0 * d1 * t + d2 * t2) / (2.0 * t3),
+        (-30.0 * d0 + 14.0 * d1 * t - 2.0 * d2 * t2) / (2.0 * t4),
+        (12.0 * d0 - 6.0 * d1 * t + d2 * t2) / (2.0 * t5),
+    ]
+}
+
+/// The polynomial `c` (or its first derivative) at `t`.
+fn eval(c: &[f64; 6], t: f64, derivative: usize) -> f64 {
+    match derivative {
+        0 => c.iter().rev().fold(0.0, |acc, &ci| acc * t + ci),
+        _ => {
+            (1..6)
+                .rev()
+                .fold(0.0, |acc, i| acc * t + i as f64 * c[i])
+        }
+    }
+}
+
+#[cfg(test)]
+mod refine_tests {
+    use super::*;
+
+    #[test]
+    fn the_quintic_meets_its_six_conditions() {
+        let (p0, v0, a0, p1, v1, a1, t) = (0.3, 4.0, -0.5, 9.0, 5.0, 0.8, 2.0);
+        let c = quintic(p0, v0, a0, p1, v1, a1, t);
+        let second = |x: f64| 2.0 * c[2] + 6.0 * c[3] * x + 12.0 * c[4] * x * x + 20.0 * c[5] * x * x * x;
+        for (got, want) in [
+            (eval(&c, 0.0, 0), p0),
+            (eval(&c, 0.0, 1), v0),
+            (second(0.0), a0),
+            (eval(&c, t, 0), p1),
+            (eval(&c, t, 1), v1),
+            (second(t), a1),
+        ] {
+            assert!((got - want).abs() < 1e-9, "{got} vs {want}");
+        }
+    }
 }

@@ -180,6 +180,16 @@ impl TrainConfig {
                 ),
             );
         }
+        let refine = self.augmentation.refine_steps;
+        if refine > 0 && refine + 1 >= self.features.future_steps {
+            return bad(
+                "augmentation.refine_steps",
+                format!(
+                    "must be below future_steps - 1 = {} (the end state needs the step after), got {refine}",
+                    self.features.future_steps.saturating_sub(1)
+                ),
+            );
+        }
         Ok(())
     }
 }
