@@ -1,8 +1,9 @@
 //! Importing the Waymo Open Motion fixture (`../shared/womd_dev/test.json`): the SDC becomes
 //! the ego, the map is inferred, the scenario round-trips through both file formats, the
-//! ego log replays through the kinematic model with perfect tracking, and bad files get
-//! errors naming the field.
+//! ego log replays through the kinematic model with perfect tracking, parallel lanes share
+//! roadblocks, and bad files get errors naming the field.
 
+use gapsim::env::map::{LaneKind, RoadblockKind};
 use gapsim::env::scenario::womd::import_womd;
 use gapsim::env::scenario::{load_scenario, load_suite, save_scenario_json, save_suite, Suite};
 use gapsim::env::tracker::{Controller, PerfectTracking};
@@ -71,6 +72,58 @@ fn fixture_imports_with_the_sdc_as_ego() {
         e.x,
         e.y
     );
+}
+
+#[test]
+fn parallel_lanes_share_a_roadblock() {
+    let s = import_womd(&fixture()).unwrap();
+    let m = &s.map;
+    // The fixture's north-south road has three lanes each way (about 2-2.5 m apart, the
+    // narrowest inferred width being 2.5 m): side by side, they share roadblocks.
+    assert!(
+        m.roadblocks.iter().any(|r| r.lanes.len() >= 2),
+        "no roadblock groups parallel lanes"
+    );
+    assert!(
+        m.roadblocks
+            .iter()
+            .any(|r| r.kind == RoadblockKind::Intersection),
+        "the fixture's turns have no intersection roadblock"
+    );
+    for (b, r) in m.roadblocks.iter().enumerate() {
+        assert!(!r.lanes.is_empty(), "roadblock {b} is empty");
+        let kind = match r.kind {
+            RoadblockKind::Road => LaneKind::Lane,
+            RoadblockKind::Intersection => LaneKind::Connector,
+        };
+        for (k, &l) in r.lanes.iter().enumerate() {
+            let lane = m.lane(l);
+            assert_eq!(
+                lane.roadblock, b as u32,
+                "lane {l} is listed in roadblock {b}"
+            );
+            assert_eq!(lane.kind, kind, "roadblock {b} mixes lanes and connectors");
+            // neighbours are the adjacent lanes of the roadblock
+            assert_eq!(lane.left_neighbor, k.checked_sub(1).map(|j| r.lanes[j]));
+            assert_eq!(lane.right_neighbor, r.lanes.get(k + 1).copied());
+        }
+        // left to right: each lane lies to the right of the one before it
+        for w in r.lanes.windows(2) {
+            let (left, right) = (m.lane(w[0]), m.lane(w[1]));
+            let mid = right.baseline.point_at(right.baseline.length() / 2.0);
+            let lateral = left.baseline.project(mid).lateral;
+            assert!(
+                lateral < -1.0,
+                "roadblock {b}: lane {} is {lateral:.2} m beside lane {}, not to its right",
+                w[1],
+                w[0]
+            );
+        }
+    }
+    // every lane is in exactly one roadblock
+    let mut listed: Vec<u32> = m.roadblocks.iter().flat_map(|r| r.lanes.clone()).collect();
+    listed.sort_unstable();
+    assert_eq!(listed, (0..m.lanes.len() as u32).collect::<Vec<_>>());
 }
 
 #[test]

@@ -1,12 +1,14 @@
 //! Building blocks shared by the importers of real logged driving ([`super::womd`],
 //! [`super::scenarionet`]): the ego log at the rear axle from a box-centre track, lane
 //! geometry inferred from road lines, lane successors and neighbours inferred from the
-//! geometry, stop lines at stop signs, and the route along the ego's logged lanes.
+//! geometry, lanes grouped into roadblocks, stop lines at stop signs, and the route along
+//! the ego's logged lanes.
 
 use crate::geometry::{wrap_angle, Point, Polygon, Polyline};
-use crate::map::{Map, MapData, StopLine};
+use crate::map::{Lane, LaneKind, Map, MapData, Roadblock, RoadblockKind, StopLine};
 use crate::state::EgoState;
 use crate::vehicle::VehicleParameters;
+use std::collections::{BTreeMap, HashMap};
 
 /// One logged track at 10 Hz: box-centre positions, global-frame velocities, headings and
 /// validity, one entry per frame.
@@ -337,5 +339,366 @@ pub(crate) fn infer_neighbors(d: &mut MapData) {
         }
         d.lanes[i].left_neighbor = best_l.map(|x| x.0);
         d.lanes[i].right_neighbor = best_r.map(|x| x.0);
+    }
+}
+
+/// Sample spacing along the shorter lane of a pair in [`neighbor_pairs`] [m].
+const SIDE_SAMPLE_STEP: f64 = 2.0;
+/// Largest heading difference of side-by-side lanes at matched points.
+const SIDE_MAX_HEADING: f64 = 15.0 * std::f64::consts::PI / 180.0;
+/// Smallest and largest centre-line separation of side-by-side lanes [m].
+const SIDE_SEPARATION: (f64, f64) = (1.5, 5.0);
+/// Separation of side-by-side lanes relative to the narrower and the wider lane's width.
+const SIDE_WIDTH_FACTORS: (f64, f64) = (0.7, 1.3);
+/// Share of the shorter lane's samples that must lie beside the other lane.
+const SIDE_SHARE: f64 = 0.6;
+
+/// Pairs of ordinary lanes (connectors excluded) that run side by side, for
+/// [`group_roadblocks`] where a map gives no neighbours. The shorter lane of a pair is
+/// sampled every 2 m and each sample projected onto the other lane's baseline; a sample
+/// lies beside it where the foot falls inside the other lane (not at one of its ends), the
+/// headings differ by less than 15 deg and the separation is about a lane width: 0.7 times
+/// the narrower lane's width to 1.3 times the wider's, within 1.5-5 m. A pair needs 60% of
+/// the samples beside the other lane and all samples with a foot inside it on one side.
+/// Pairs are taken longest shared stretch first, and one is left out where it would join
+/// lanes that do not overlap along the road (one after the other beside a longer lane)
+/// into one group.
+pub(crate) fn neighbor_pairs(d: &MapData) -> Vec<(u32, u32)> {
+    let lanes: Vec<usize> = (0..d.lanes.len())
+        .filter(|&i| d.lanes[i].kind == LaneKind::Lane)
+        .collect();
+    let bounds: Vec<[f64; 4]> = d.lanes.iter().map(|l| l.baseline.bounds()).collect();
+    let m = SIDE_SEPARATION.1;
+    // (samples beside, a, b)
+    let mut candidates: Vec<(usize, usize, usize)> = Vec::new();
+    for (k, &a) in lanes.iter().enumerate() {
+        for &b in &lanes[k + 1..] {
+            let (p, q) = (bounds[a], bounds[b]);
+            let apart = p[0] > q[2] + m || q[0] > p[2] + m || p[1] > q[3] + m || q[1] > p[3] + m;
+            if apart {
+                continue;
+            }
+            if let Some(beside) = side_by_side(&d.lanes[a], &d.lanes[b]) {
+                candidates.push((beside, a, b));
+            }
+        }
+    }
+    candidates.sort_by(|x, y| y.0.cmp(&x.0).then((x.1, x.2).cmp(&(y.1, y.2))));
+    // as pairs are taken: the group of each lane, and the lanes of each group
+    let mut group: Vec<usize> = (0..d.lanes.len()).collect();
+    let mut members: Vec<Vec<usize>> = (0..d.lanes.len()).map(|i| vec![i]).collect();
+    let mut pairs = Vec::new();
+    for (_, a, b) in candidates {
+        let (ga, gb) = (group[a], group[b]);
+        if ga != gb {
+            let overlap = members[ga].iter().all(|&x| {
+                members[gb]
+                    .iter()
+                    .all(|&y| overlaps(&d.lanes[x], &d.lanes[y]))
+            });
+            if !overlap {
+                continue;
+            }
+            let moved = std::mem::take(&mut members[gb]);
+            for &x in &moved {
+                group[x] = ga;
+            }
+            members[ga].extend(moved);
+        }
+        pairs.push((a as u32, b as u32));
+    }
+    pairs.sort_unstable();
+    pairs
+}
+
+/// Whether the midpoint of the shorter of lanes `a` and `b` projects inside the longer one
+/// (not onto one of its ends): the lanes overlap along the road.
+fn overlaps(a: &Lane, b: &Lane) -> bool {
+    let (short, long) = if a.baseline.length() <= b.baseline.length() {
+        (a, b)
+    } else {
+        (b, a)
+    };
+    let pr = long
+        .baseline
+        .project(short.baseline.point_at(short.baseline.length() / 2.0));
+    inside(pr.s, long.baseline.length())
+}
+
+/// Whether a foot at arc length `s` lies inside a lane of length `len`, not at an end.
+fn inside(s: f64, len: f64) -> bool {
+    s > 1e-6 && s < len - 1e-6
+}
+
+/// The number of samples of the shorter of lanes `a` and `b` beside the other where they
+/// run side by side (the test of [`neighbor_pairs`]), else `None`.
+fn side_by_side(a: &Lane, b: &Lane) -> Option<usize> {
+    let (short, long) = if a.baseline.length() <= b.baseline.length() {
+        (a, b)
+    } else {
+        (b, a)
+    };
+    let lo = (SIDE_WIDTH_FACTORS.0 * a.width.min(b.width)).max(SIDE_SEPARATION.0);
+    let hi = (SIDE_WIDTH_FACTORS.1 * a.width.max(b.width)).min(SIDE_SEPARATION.1);
+    let len = short.baseline.length();
+    let long_len = long.baseline.length();
+    let samples = ((len / SIDE_SAMPLE_STEP).ceil() as usize + 1).max(2);
+    let needed = (SIDE_SHARE * samples as f64).ceil() as usize;
+    let mut beside = 0;
+    let mut left_side: Option<bool> = None;
+    for i in 0..samples {
+        if beside + (samples - i) < needed {
+            return None;
+        }
+        let s = len * i as f64 / (samples - 1) as f64;
+        let pr = long.baseline.project(short.baseline.point_at(s));
+        // a foot at an end of the other lane: this point is before or after it
+        if !inside(pr.s, long_len) {
+            continue;
+        }
+        let left = pr.lateral > 0.0;
+        if left_side.is_some_and(|x| x != left) {
+            return None;
+        }
+        left_side = Some(left);
+        if (lo..=hi).contains(&pr.distance)
+            && wrap_angle(pr.heading - short.baseline.heading_at(s)).abs() < SIDE_MAX_HEADING
+        {
+            beside += 1;
+        }
+    }
+    (beside >= needed).then_some(beside)
+}
+
+/// The root of `i` in the union-find forest `uf`, halving the path on the way.
+fn set_root(uf: &mut [usize], mut i: usize) -> usize {
+    while uf[i] != i {
+        uf[i] = uf[uf[i]];
+        i = uf[i];
+    }
+    i
+}
+
+/// Joins the sets of `a` and `b` in `uf`; the lower root becomes the root of both.
+fn join_sets(uf: &mut [usize], a: usize, b: usize) {
+    let (ra, rb) = (set_root(uf, a), set_root(uf, b));
+    if ra != rb {
+        uf[ra.max(rb)] = ra.min(rb);
+    }
+}
+
+/// Rebuilds the roadblocks: lanes of one kind joined by `pairs` (directly or through other
+/// lanes) share a roadblock, and connectors that lead from the same road roadblocks into the
+/// same road roadblocks share one; pairs of a lane and a connector are ignored. Roadblocks
+/// are numbered in the order of their lowest lane, road lanes make road roadblocks and
+/// connectors intersection roadblocks; then [`order_roadblocks`].
+pub(crate) fn group_roadblocks(d: &mut MapData, pairs: &[(u32, u32)]) {
+    let n = d.lanes.len();
+    let mut uf: Vec<usize> = (0..n).collect();
+    for &(a, b) in pairs {
+        let (a, b) = (a as usize, b as usize);
+        if a < n && b < n && d.lanes[a].kind == d.lanes[b].kind {
+            join_sets(&mut uf, a, b);
+        }
+    }
+    let lane_root: Vec<usize> = (0..n).map(|i| set_root(&mut uf, i)).collect();
+    // connectors with the same (from, to) road groups form one intersection roadblock
+    let mut by_ends: BTreeMap<(Vec<usize>, Vec<usize>), usize> = BTreeMap::new();
+    for i in 0..n {
+        if d.lanes[i].kind != LaneKind::Connector {
+            continue;
+        }
+        let ends = |v: &[u32]| {
+            let mut r: Vec<usize> = v
+                .iter()
+                .map(|&j| j as usize)
+                .filter(|&j| d.lanes.get(j).is_some_and(|l| l.kind == LaneKind::Lane))
+                .map(|j| lane_root[j])
+                .collect();
+            r.sort_unstable();
+            r.dedup();
+            r
+        };
+        let k = (ends(&d.lanes[i].predecessors), ends(&d.lanes[i].successors));
+        if k.0.is_empty() || k.1.is_empty() {
+            continue;
+        }
+        match by_ends.get(&k) {
+            Some(&first) => join_sets(&mut uf, i, first),
+            None => {
+                by_ends.insert(k, i);
+            }
+        }
+    }
+    d.roadblocks.clear();
+    let mut block_of_root: HashMap<usize, u32> = HashMap::new();
+    for i in 0..n {
+        let r = set_root(&mut uf, i);
+        let next = block_of_root.len() as u32;
+        let b = *block_of_root.entry(r).or_insert(next);
+        if b as usize == d.roadblocks.len() {
+            d.roadblocks.push(Roadblock {
+                kind: match d.lanes[i].kind {
+                    LaneKind::Lane => RoadblockKind::Road,
+                    LaneKind::Connector => RoadblockKind::Intersection,
+                },
+                lanes: vec![],
+                successors: vec![],
+                predecessors: vec![],
+            });
+        }
+        d.roadblocks[b as usize].lanes.push(i as u32);
+        d.lanes[i].roadblock = b;
+    }
+    order_roadblocks(d);
+}
+
+/// Orders each roadblock's lanes left to right, sets adjacent lanes as neighbours and the
+/// roadblocks' successors / predecessors from the lanes'.
+pub(crate) fn order_roadblocks(d: &mut MapData) {
+    for b in 0..d.roadblocks.len() {
+        let lanes = d.roadblocks[b].lanes.clone();
+        let Some(reference) = lanes.iter().copied().max_by(|&a, &c| {
+            d.lanes[a as usize]
+                .baseline
+                .length()
+                .total_cmp(&d.lanes[c as usize].baseline.length())
+        }) else {
+            continue;
+        };
+        let rb = &d.lanes[reference as usize].baseline;
+        let mut keyed: Vec<(f64, u32)> = lanes
+            .iter()
+            .map(|&l| {
+                let bl = &d.lanes[l as usize].baseline;
+                (rb.project(bl.point_at(bl.length() / 2.0)).lateral, l)
+            })
+            .collect();
+        // left (positive lateral) first; ties by lane id
+        keyed.sort_by(|a, c| c.0.total_cmp(&a.0).then(a.1.cmp(&c.1)));
+        let ordered: Vec<u32> = keyed.iter().map(|x| x.1).collect();
+        for (k, &l) in ordered.iter().enumerate() {
+            let lane = &mut d.lanes[l as usize];
+            lane.left_neighbor = (k > 0).then(|| ordered[k - 1]);
+            lane.right_neighbor = ordered.get(k + 1).copied();
+        }
+        d.roadblocks[b].lanes = ordered;
+    }
+    for b in 0..d.roadblocks.len() {
+        let mut succ = Vec::new();
+        let mut pred = Vec::new();
+        for &l in &d.roadblocks[b].lanes {
+            let lane = &d.lanes[l as usize];
+            succ.extend(
+                lane.successors
+                    .iter()
+                    .map(|&s| d.lanes[s as usize].roadblock),
+            );
+            pred.extend(
+                lane.predecessors
+                    .iter()
+                    .map(|&s| d.lanes[s as usize].roadblock),
+            );
+        }
+        for v in [&mut succ, &mut pred] {
+            v.sort_unstable();
+            v.dedup();
+            v.retain(|&x| x as usize != b);
+        }
+        d.roadblocks[b].successors = succ;
+        d.roadblocks[b].predecessors = pred;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A straight ordinary lane from `a` to `b`, 3.5 m wide, sampled at 11 points.
+    fn straight(a: Point, b: Point) -> Lane {
+        let pts: Vec<Point> = (0..=10)
+            .map(|i| {
+                let u = i as f64 / 10.0;
+                [a[0] + u * (b[0] - a[0]), a[1] + u * (b[1] - a[1])]
+            })
+            .collect();
+        let baseline = Polyline::new(pts);
+        let (left, right) = offset_sides(&baseline, 1.75);
+        Lane {
+            kind: LaneKind::Lane,
+            roadblock: 0,
+            baseline,
+            left,
+            right,
+            width: 3.5,
+            speed_limit: None,
+            successors: vec![],
+            predecessors: vec![],
+            left_neighbor: None,
+            right_neighbor: None,
+            intersection: None,
+            traffic_light: None,
+            stop_line: None,
+        }
+    }
+
+    #[test]
+    fn parallel_lanes_are_grouped_left_to_right() {
+        // lane 1 runs 3.5 m to the left of lane 0; lane 2 10 m to its right
+        let mut d = MapData {
+            lanes: vec![
+                straight([0.0, 0.0], [100.0, 0.0]),
+                straight([0.0, 3.5], [100.0, 3.5]),
+                straight([0.0, -10.0], [100.0, -10.0]),
+            ],
+            ..Default::default()
+        };
+        let pairs = neighbor_pairs(&d);
+        assert_eq!(pairs, vec![(0, 1)]);
+        group_roadblocks(&mut d, &pairs);
+        assert_eq!(d.roadblocks.len(), 2);
+        assert_eq!(d.roadblocks[0].lanes, vec![1, 0]);
+        assert_eq!(d.roadblocks[1].lanes, vec![2]);
+        assert!(d.roadblocks.iter().all(|r| r.kind == RoadblockKind::Road));
+        let roadblock: Vec<u32> = d.lanes.iter().map(|l| l.roadblock).collect();
+        assert_eq!(roadblock, vec![0, 0, 1]);
+        let neighbors = |l: usize| (d.lanes[l].left_neighbor, d.lanes[l].right_neighbor);
+        assert_eq!(neighbors(1), (None, Some(0)));
+        assert_eq!(neighbors(0), (Some(1), None));
+        assert_eq!(neighbors(2), (None, None));
+    }
+
+    #[test]
+    fn lanes_one_after_another_are_not_grouped() {
+        // lanes 1 and 2 follow each other 3.5 m to the left of lane 0
+        let mut d = MapData {
+            lanes: vec![
+                straight([0.0, 0.0], [100.0, 0.0]),
+                straight([0.0, 3.5], [50.0, 3.5]),
+                straight([50.0, 3.5], [100.0, 3.5]),
+            ],
+            ..Default::default()
+        };
+        let pairs = neighbor_pairs(&d);
+        assert_eq!(pairs.len(), 1, "{pairs:?}");
+        group_roadblocks(&mut d, &pairs);
+        assert_eq!(d.roadblocks.len(), 2);
+        assert_ne!(d.lanes[1].roadblock, d.lanes[2].roadblock);
+    }
+
+    #[test]
+    fn opposite_and_connector_lanes_are_not_paired() {
+        // lane 1 runs the other way 3.5 m beside lane 0, lane 2 is a connector beside it
+        let mut connector = straight([0.0, -3.5], [100.0, -3.5]);
+        connector.kind = LaneKind::Connector;
+        let d = MapData {
+            lanes: vec![
+                straight([0.0, 0.0], [100.0, 0.0]),
+                straight([100.0, 3.5], [0.0, 3.5]),
+                connector,
+            ],
+            ..Default::default()
+        };
+        assert!(neighbor_pairs(&d).is_empty());
     }
 }

@@ -12,20 +12,25 @@
 //! The file has no lane connectivity, widths, intersections or speed limits; gapsim infers
 //! what it needs and approximates the rest (see `docs/womd-import.md`):
 //! - successors: a lane's end within 1.5 m of another's start with headings within 45 deg;
-//! - neighbours: a lane whose baseline runs 2.5-5 m to the side with a heading within 20 deg;
+//! - neighbours: the adjacent lanes of the lane's roadblock (the file has no neighbour ids);
 //! - widths: twice the distance to the nearest road line / edge on each side, sampled along
 //!   the lane (clamped to 2.5-5.5 m; 3.7 m when nothing bounds it);
 //! - connectors: lanes shorter than 50 m whose heading turns by more than 30 deg, or that
 //!   connect lanes of different headings (turns at intersections);
-//! - roadblocks: one per lane (parallel grouping is not recovered);
+//! - roadblocks: ordinary lanes that run side by side share one, ordered left to right:
+//!   of the points every 2 m along the shorter lane, 60% lie beside the other lane (heading
+//!   within 15 deg, about a lane width away: 0.7 times the narrower lane's width to 1.3
+//!   times the wider's, within 1.5-5 m) and all on one side of it; lanes one after the
+//!   other are never grouped. Connectors leading from the same roadblocks into the same
+//!   roadblocks share an intersection roadblock;
 //! - drivable area: the lanes' areas plus the driveway polygons;
 //! - stop signs: a stop line across the nearest lane end;
 //! - the ego's rear axle: the SDC box centre moved back by the Pacifica's 1.461 m; yaw rate,
 //!   acceleration and steering angle by finite differences of the log.
 
 use super::import::{
-    add_stop_line, dedup, ego_log, infer_neighbors, infer_successors, infer_width, offset_sides,
-    route_of, LoggedTrack,
+    add_stop_line, dedup, ego_log, group_roadblocks, infer_successors, infer_width, neighbor_pairs,
+    offset_sides, route_of, LoggedTrack,
 };
 use super::{
     AgentKind, AgentState, AgentTrack, LightState, Metadata, Scenario, TrafficLightTrack,
@@ -33,8 +38,7 @@ use super::{
 };
 use crate::geometry::{wrap_angle, Point, Polygon, Polyline};
 use crate::map::{
-    AreaKind, DrivableArea, Lane, LaneKind, LineKind, Map, MapData, MapLine, Roadblock,
-    RoadblockKind, TrafficLight,
+    AreaKind, DrivableArea, Lane, LaneKind, LineKind, Map, MapData, MapLine, TrafficLight,
 };
 use serde_json::Value;
 use std::path::{Path, PathBuf};
@@ -454,16 +458,10 @@ fn build_map(r: &Reader, root: &Value) -> Result<(MapData, Vec<i64>), ImportErro
         let baseline = Polyline::new(pts);
         let width = infer_width(&baseline, &boundaries);
         let (left, right) = offset_sides(&baseline, width / 2.0);
-        let id = data.lanes.len() as u32;
-        data.roadblocks.push(Roadblock {
-            kind: RoadblockKind::Road,
-            lanes: vec![id],
-            successors: vec![],
-            predecessors: vec![],
-        });
         data.lanes.push(Lane {
             kind: LaneKind::Lane,
-            roadblock: id,
+            // set by `connect_lanes`
+            roadblock: 0,
             baseline,
             left,
             right,
@@ -515,25 +513,21 @@ fn build_map(r: &Reader, root: &Value) -> Result<(MapData, Vec<i64>), ImportErro
     Ok((data, lane_ids))
 }
 
-/// Successors and neighbours from the geometry; short turning lanes become connectors.
+/// Successors from the geometry; short turning lanes become connectors; roadblocks of the
+/// lanes that run side by side (the file gives no neighbours) and of the connectors between
+/// the same roadblocks, whose adjacent lanes become neighbours.
 fn connect_lanes(d: &mut MapData) {
     infer_successors(d);
     // Connectors: short turning lanes.
-    for i in 0..d.lanes.len() {
-        let b = &d.lanes[i].baseline;
+    for lane in &mut d.lanes {
+        let b = &lane.baseline;
         let turn = wrap_angle(b.heading_at(b.length()) - b.heading_at(0.0));
         if b.length() < 50.0 && turn.abs() > 30f64.to_radians() {
-            d.lanes[i].kind = LaneKind::Connector;
-            d.roadblocks[i].kind = RoadblockKind::Intersection;
+            lane.kind = LaneKind::Connector;
         }
     }
-    infer_neighbors(d);
-    for i in 0..d.lanes.len() {
-        let succ: Vec<u32> = d.lanes[i].successors.clone();
-        let pred: Vec<u32> = d.lanes[i].predecessors.clone();
-        d.roadblocks[i].successors = succ;
-        d.roadblocks[i].predecessors = pred;
-    }
+    let pairs = neighbor_pairs(d);
+    group_roadblocks(d, &pairs);
 }
 
 fn light_state(v: &Value) -> LightState {

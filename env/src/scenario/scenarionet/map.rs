@@ -23,11 +23,10 @@
 use super::value::{entries, field_err, get, id, join, number, points, req, string};
 use super::ImportError;
 use crate::geometry::{wrap_angle, Point, Polygon, Polyline};
-use crate::map::{
-    AreaKind, DrivableArea, Lane, LaneKind, LineKind, MapData, MapLine, Roadblock, RoadblockKind,
-};
+use crate::map::{AreaKind, DrivableArea, Lane, LaneKind, LineKind, MapData, MapLine};
 use crate::scenario::import::{
-    add_stop_line, dedup, infer_neighbors, infer_successors, infer_width, offset_sides,
+    add_stop_line, dedup, group_roadblocks, infer_neighbors, infer_successors, infer_width,
+    offset_sides,
 };
 use crate::scenario::scenarionet::pickle::Value;
 use std::collections::{BTreeMap, HashMap};
@@ -372,7 +371,6 @@ pub(crate) fn build_map(
     }
 
     // Connectivity.
-    let n = data.lanes.len();
     let has_topology = raw_lanes
         .iter()
         .any(|l| l.exits.is_some() || l.entries.is_some());
@@ -404,99 +402,29 @@ pub(crate) fn build_map(
     }
 
     // Roadblocks: lanes through their neighbours, then connectors by where they lead.
-    let mut uf: Vec<usize> = (0..n).collect();
-    fn find(uf: &mut [usize], mut i: usize) -> usize {
-        while uf[i] != i {
-            uf[i] = uf[uf[i]];
-            i = uf[i];
-        }
-        i
-    }
-    let union = |uf: &mut Vec<usize>, a: usize, b: usize| {
-        let (ra, rb) = (find(uf, a), find(uf, b));
-        if ra != rb {
-            uf[ra.max(rb)] = ra.min(rb);
-        }
-    };
     let given_neighbors = raw_lanes.iter().any(|l| !l.neighbors.is_empty());
+    let mut pairs: Vec<(u32, u32)> = Vec::new();
     if given_neighbors {
         for (i, l) in raw_lanes.iter().enumerate() {
             for other in &l.neighbors {
+                // pairs of a lane and a connector are dropped by `group_roadblocks`
                 match lane_of.get(other) {
-                    Some(&j) if data.lanes[j as usize].kind == data.lanes[i].kind => {
-                        union(&mut uf, i, j as usize)
-                    }
-                    Some(_) => {}
+                    Some(&j) => pairs.push((i as u32, j)),
                     None => count(dropped, "lane neighbours not in the map"),
                 }
             }
         }
     } else {
         infer_neighbors(&mut data);
-        for i in 0..n {
-            for j in [data.lanes[i].left_neighbor, data.lanes[i].right_neighbor]
-                .into_iter()
-                .flatten()
-            {
-                if data.lanes[j as usize].kind == LaneKind::Lane
-                    && data.lanes[i].kind == LaneKind::Lane
-                {
-                    union(&mut uf, i, j as usize);
+        for (i, l) in data.lanes.iter().enumerate() {
+            for j in [l.left_neighbor, l.right_neighbor].into_iter().flatten() {
+                if data.lanes[j as usize].kind == LaneKind::Lane && l.kind == LaneKind::Lane {
+                    pairs.push((i as u32, j));
                 }
             }
         }
     }
-    let lane_root: Vec<usize> = (0..n).map(|i| find(&mut uf, i)).collect();
-    // connectors with the same (from, to) road groups form one intersection roadblock
-    let mut by_ends: BTreeMap<(Vec<usize>, Vec<usize>), usize> = BTreeMap::new();
-    for i in 0..n {
-        if data.lanes[i].kind != LaneKind::Connector {
-            continue;
-        }
-        let ends = |v: &[u32]| {
-            let mut r: Vec<usize> = v
-                .iter()
-                .filter(|&&j| data.lanes[j as usize].kind == LaneKind::Lane)
-                .map(|&j| lane_root[j as usize])
-                .collect();
-            r.sort_unstable();
-            r.dedup();
-            r
-        };
-        let k = (
-            ends(&data.lanes[i].predecessors),
-            ends(&data.lanes[i].successors),
-        );
-        if k.0.is_empty() || k.1.is_empty() {
-            continue;
-        }
-        match by_ends.get(&k) {
-            Some(&first) => union(&mut uf, i, first),
-            None => {
-                by_ends.insert(k, i);
-            }
-        }
-    }
-    let mut block_of_root: HashMap<usize, u32> = HashMap::new();
-    for i in 0..n {
-        let r = find(&mut uf, i);
-        let next = block_of_root.len() as u32;
-        let b = *block_of_root.entry(r).or_insert(next);
-        if b as usize == data.roadblocks.len() {
-            data.roadblocks.push(Roadblock {
-                kind: match data.lanes[i].kind {
-                    LaneKind::Lane => RoadblockKind::Road,
-                    LaneKind::Connector => RoadblockKind::Intersection,
-                },
-                lanes: vec![],
-                successors: vec![],
-                predecessors: vec![],
-            });
-        }
-        data.roadblocks[b as usize].lanes.push(i as u32);
-        data.lanes[i].roadblock = b;
-    }
-    order_roadblocks(&mut data);
+    group_roadblocks(&mut data, &pairs);
 
     // Stop signs, road surface, lane areas.
     for p in stop_signs {
@@ -532,62 +460,4 @@ pub(crate) fn build_map(
         });
     }
     Ok(BuiltMap { data, lane_of })
-}
-
-/// Orders each roadblock's lanes left to right, sets adjacent lanes as neighbours and the
-/// roadblocks' successors / predecessors from the lanes'.
-fn order_roadblocks(d: &mut MapData) {
-    for b in 0..d.roadblocks.len() {
-        let lanes = d.roadblocks[b].lanes.clone();
-        let reference = *lanes
-            .iter()
-            .max_by(|&&a, &&c| {
-                d.lanes[a as usize]
-                    .baseline
-                    .length()
-                    .total_cmp(&d.lanes[c as usize].baseline.length())
-            })
-            .expect("roadblocks have lanes");
-        let rb = &d.lanes[reference as usize].baseline;
-        let mut keyed: Vec<(f64, u32)> = lanes
-            .iter()
-            .map(|&l| {
-                let bl = &d.lanes[l as usize].baseline;
-                (rb.project(bl.point_at(bl.length() / 2.0)).lateral, l)
-            })
-            .collect();
-        // left (positive lateral) first; ties by lane id
-        keyed.sort_by(|a, c| c.0.total_cmp(&a.0).then(a.1.cmp(&c.1)));
-        let ordered: Vec<u32> = keyed.iter().map(|x| x.1).collect();
-        for (k, &l) in ordered.iter().enumerate() {
-            let lane = &mut d.lanes[l as usize];
-            lane.left_neighbor = (k > 0).then(|| ordered[k - 1]);
-            lane.right_neighbor = ordered.get(k + 1).copied();
-        }
-        d.roadblocks[b].lanes = ordered;
-    }
-    for b in 0..d.roadblocks.len() {
-        let mut succ = Vec::new();
-        let mut pred = Vec::new();
-        for &l in &d.roadblocks[b].lanes {
-            let lane = &d.lanes[l as usize];
-            succ.extend(
-                lane.successors
-                    .iter()
-                    .map(|&s| d.lanes[s as usize].roadblock),
-            );
-            pred.extend(
-                lane.predecessors
-                    .iter()
-                    .map(|&s| d.lanes[s as usize].roadblock),
-            );
-        }
-        for v in [&mut succ, &mut pred] {
-            v.sort_unstable();
-            v.dedup();
-            v.retain(|&x| x as usize != b);
-        }
-        d.roadblocks[b].successors = succ;
-        d.roadblocks[b].predecessors = pred;
-    }
 }
