@@ -1,9 +1,10 @@
 //! The scenario generator: every type's criteria hold on its generated log, the expert is
 //! clean, route lane graphs are connected, and generation is deterministic.
 
-use gapsim::env::geometry::{OrientedBox, Pose};
+use gapsim::env::geometry::{OrientedBox, Polygon, Pose};
+use gapsim::env::map::{Map, MapData};
 use gapsim::env::scenario::generate::{ego_box, generate, generate_suite, rejection, tag};
-use gapsim::env::scenario::ScenarioType;
+use gapsim::env::scenario::{Scenario, ScenarioType};
 use proptest::prelude::*;
 
 #[test]
@@ -73,4 +74,89 @@ fn suites_regenerate_identically_whatever_the_thread_count() {
     );
     let c = generate_suite("synth-test14-random", 8, 1, &|_, _| {}).unwrap();
     assert!(a != c, "a different seed gave the same suite");
+}
+
+/// Rebuilds `s`'s map with `edit` applied to its tables.
+fn edit_map(s: &mut Scenario, edit: impl FnOnce(&mut MapData)) {
+    let mut data = MapData::from(s.map.clone());
+    edit(&mut data);
+    s.map = Map::new(data).unwrap();
+}
+
+/// `Scenario::validate` rejects values the simulator would silently run on (a negative ego
+/// box used to simulate and score 99.40), naming the field; a NaN in an invalid agent
+/// state and a speed limit of 0 (nuPlan's "unknown") are accepted.
+#[test]
+fn validation_names_the_bad_field() {
+    let good = generate(ScenarioType::FollowingLaneWithLead, 5).unwrap();
+    good.validate().unwrap();
+    assert!(!good.agents.is_empty() && good.map.lanes.len() > 2);
+    type Edit = fn(&mut Scenario);
+    let cases: [(Edit, &str); 13] = [
+        (|s| s.ego_size = [-5.0, 2.3], "ego_size"),
+        (|s| s.ego_size[1] = f64::INFINITY, "ego_size"),
+        (|s| s.ego[10].vx = f64::NAN, "ego[10].vx"),
+        (|s| s.agents[0].width = 0.0, "agents[0].width"),
+        (|s| s.agents[0].length = f64::NAN, "agents[0].length"),
+        (
+            |s| {
+                let st = &mut s.agents[0].states[10];
+                st.valid = true;
+                st.heading = f64::INFINITY;
+            },
+            "agents[0].states[10].heading",
+        ),
+        (
+            |s| edit_map(s, |d| d.lanes[2].width = -3.5),
+            "map.lanes[2].width",
+        ),
+        (
+            |s| edit_map(s, |d| d.lanes[1].speed_limit = Some(-1.0)),
+            "map.lanes[1].speed_limit",
+        ),
+        (
+            |s| edit_map(s, |d| d.lanes[1].speed_limit = Some(f64::NAN)),
+            "map.lanes[1].speed_limit",
+        ),
+        (
+            |s| {
+                edit_map(s, |d| {
+                    d.crosswalks = vec![Polygon::new(vec![[0.0, 0.0], [1.0, 0.0]])]
+                })
+            },
+            "map.crosswalks[0]: a polygon needs at least 3 vertices",
+        ),
+        (
+            |s| edit_map(s, |d| d.drivable[0].polygon.vertices[1][0] = f64::NAN),
+            "map.drivable[0].polygon[1]",
+        ),
+        (
+            |s| {
+                edit_map(s, |d| {
+                    // first, so that connectors keep valid intersection indices
+                    d.intersections.insert(
+                        0,
+                        Polygon::new(vec![[0.0, 0.0], [1.0, f64::INFINITY], [0.0, 1.0]]),
+                    )
+                })
+            },
+            "map.intersections[0][1]",
+        ),
+        (
+            |s| s.ego[3].steering_rate = f64::NEG_INFINITY,
+            "ego[3].steering_rate",
+        ),
+    ];
+    for (edit, field) in cases {
+        let mut s = good.clone();
+        edit(&mut s);
+        let e = s.validate().unwrap_err();
+        assert!(e.starts_with(field), "expected {field:?}: {e}");
+    }
+    let mut s = good.clone();
+    let st = &mut s.agents[0].states[10];
+    st.valid = false;
+    st.x = f64::NAN;
+    edit_map(&mut s, |d| d.lanes[1].speed_limit = Some(0.0));
+    s.validate().unwrap();
 }

@@ -436,7 +436,13 @@ fn off_road_config() -> EnvConfig {
 #[test]
 fn leaving_the_road_terminates_with_the_penalty_and_a_legal_drive_does_not() {
     let suite = scenarios(&[(ScenarioType::FollowingLaneWithLead, 5)]);
-    let mut env = VecEnv::new(suite.clone(), EnvPlanner::log_replay(), 1, off_road_config()).unwrap();
+    let mut env = VecEnv::new(
+        suite.clone(),
+        EnvPlanner::log_replay(),
+        1,
+        off_road_config(),
+    )
+    .unwrap();
     env.reset(0).unwrap();
     // full steering to the right: off the road within the scenario
     let mut ended = None;
@@ -448,7 +454,11 @@ fn leaving_the_road_terminates_with_the_penalty_and_a_legal_drive_does_not() {
             assert_eq!(terms[7], -5.0, "the termination term at the last step");
             break;
         }
-        assert_eq!(env.reward_terms().unwrap()[7], 0.0, "no penalty before the end");
+        assert_eq!(
+            env.reward_terms().unwrap()[7],
+            0.0,
+            "no penalty before the end"
+        );
     }
     let (terminated, reason, terms) = ended.expect("full steering must leave the road");
     assert!(terminated);
@@ -494,12 +504,18 @@ fn behind_log_replay_every_tracking_horizon_pays_the_papers_tracking_term() {
         (rewards, ends)
     };
     let (paper, paper_ends) = run(1);
-    assert!(!paper_ends.is_empty(), "episodes end and restart within the run");
+    assert!(
+        !paper_ends.is_empty(),
+        "episodes end and restart within the run"
+    );
     for horizon in [5, 20] {
         let (rewards, ends) = run(horizon);
         assert_eq!(ends, paper_ends, "horizon {horizon}");
         for (k, (a, b)) in rewards.iter().zip(&paper).enumerate() {
-            assert!((a - b).abs() < 1e-6, "horizon {horizon}, reward {k}: {a} vs {b}");
+            assert!(
+                (a - b).abs() < 1e-6,
+                "horizon {horizon}, reward {k}: {a} vs {b}"
+            );
         }
     }
 }
@@ -518,8 +534,17 @@ fn bad_reward_settings_name_their_field() {
         );
         assert!(err.to_string().contains(field), "{err}");
     };
-    check(&|c| c.reward.tracking_horizon = 0, "reward.tracking_horizon");
-    check(&|c| c.reward.tracking_horizon = 21, "reward.tracking_horizon");
+    check(
+        &|c| c.reward.tracking_horizon = 0,
+        "reward.tracking_horizon",
+    );
+    check(
+        &|c| c.reward.tracking_horizon = 21,
+        "reward.tracking_horizon",
+    );
     check(&|c| c.reward.comfort = f64::NAN, "reward.comfort");
-    check(&|c| c.reward.termination = f64::INFINITY, "reward.termination");
+    check(
+        &|c| c.reward.termination = f64::INFINITY,
+        "reward.termination",
+    );
 }

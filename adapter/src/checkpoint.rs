@@ -189,28 +189,46 @@ impl Checkpoint {
         &self.tensors
     }
 
-    /// Removes and returns tensor `name`, checking its shape.
-    pub fn take_tensor(&mut self, name: &str, shape: &[i64]) -> Result<Tensor, AdapterError> {
-        let bad = |problem: String| AdapterError::Checkpoint {
+    fn error(&self, problem: String) -> AdapterError {
+        AdapterError::Checkpoint {
             path: self.path.clone(),
             problem,
-        };
-        let tensor = self
-            .tensors
-            .remove(name)
-            .ok_or_else(|| bad(format!("tensor `{name}` is missing")))?;
-        if tensor.size() != shape {
-            return Err(bad(format!(
-                "tensor `{name}` has shape {:?}, the config implies {shape:?}",
-                tensor.size()
-            )));
         }
-        Ok(tensor)
+    }
+
+    /// Checks that tensor `name` is there (not taken yet) with shape `shape`.
+    fn check_tensor(&self, name: &str, shape: &[i64]) -> Result<(), AdapterError> {
+        match self.tensors.get(name) {
+            None => Err(self.error(format!("tensor `{name}` is missing"))),
+            Some(t) if t.size() != shape => Err(self.error(format!(
+                "tensor `{name}` has shape {:?}, the config implies {shape:?}",
+                t.size()
+            ))),
+            Some(_) => Ok(()),
+        }
+    }
+
+    /// Removes and returns tensor `name`, checking its shape.
+    pub fn take_tensor(&mut self, name: &str, shape: &[i64]) -> Result<Tensor, AdapterError> {
+        self.check_tensor(name, shape)?;
+        self.tensors
+            .remove(name)
+            .ok_or_else(|| self.error(format!("tensor `{name}` is missing")))
     }
 
     /// Builds the actor-critic the header describes on `device` and takes its weights.
+    /// The stored tensors' shapes are checked against the header first, so that a header
+    /// that does not fit them is refused before the network is allocated.
     pub fn take_policy(&mut self, device: Device) -> Result<ActorCritic, AdapterError> {
         let h = &self.header;
+        for (name, shape) in ActorCritic::parameter_shapes(
+            h.obs_size,
+            h.action_size,
+            &h.config.hidden,
+            h.config.log_std,
+        ) {
+            self.check_tensor(&name, &shape)?;
+        }
         let policy = ActorCritic::new(
             h.obs_size,
             h.action_size,

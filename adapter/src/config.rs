@@ -5,6 +5,13 @@ use tch::Device;
 
 use crate::AdapterError;
 
+/// Most hidden layers [`PpoConfig::validate`] accepts (the presets have 2).
+pub const MAX_HIDDEN_LAYERS: usize = 8;
+
+/// Widest hidden layer [`PpoConfig::validate`] accepts (the presets have 64): a corrupt
+/// checkpoint header cannot make the loader allocate gigabytes of weights.
+pub const MAX_HIDDEN_WIDTH: usize = 4096;
+
 /// How the policy's Gaussian log standard deviation is produced.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "mode", rename_all = "snake_case")]
@@ -90,7 +97,8 @@ pub struct PpoConfig {
     pub adam_eps: f64,
     /// Seed of everything random: initial weights, env resets, action noise, minibatches.
     pub seed: u64,
-    /// Hidden layer sizes of the actor and of the critic (tanh activations).
+    /// Hidden layer sizes of the actor and of the critic (tanh activations): at most
+    /// [`MAX_HIDDEN_LAYERS`] layers of 1 to [`MAX_HIDDEN_WIDTH`] units.
     pub hidden: Vec<usize>,
     /// Log standard deviation mode.
     pub log_std: LogStd,
@@ -164,8 +172,25 @@ impl PpoConfig {
         if !positive(self.adam_eps) {
             return bad("adam_eps", "must be positive and finite");
         }
-        if self.hidden.contains(&0) {
-            return bad("hidden", "layer sizes must be positive");
+        if self.hidden.len() > MAX_HIDDEN_LAYERS {
+            return bad(
+                "hidden",
+                &format!(
+                    "has {} layers, at most {MAX_HIDDEN_LAYERS} are allowed",
+                    self.hidden.len()
+                ),
+            );
+        }
+        if let Some((i, &w)) = self
+            .hidden
+            .iter()
+            .enumerate()
+            .find(|&(_, &w)| !(1..=MAX_HIDDEN_WIDTH).contains(&w))
+        {
+            return bad(
+                "hidden",
+                &format!("layer {i} has {w} units, expected 1 to {MAX_HIDDEN_WIDTH}"),
+            );
         }
         let log_std_init = match self.log_std {
             LogStd::StateIndependent { init } | LogStd::StateDependent { init } => init,
@@ -242,5 +267,29 @@ mod tests {
         };
         let err = config.validate().unwrap_err().to_string();
         assert!(err.contains("gae_lambda"), "{err}");
+    }
+
+    #[test]
+    fn hidden_layers_are_bounded() {
+        let with = |hidden: Vec<usize>| {
+            PpoConfig {
+                hidden,
+                ..PpoConfig::default()
+            }
+            .validate()
+        };
+        with(vec![MAX_HIDDEN_WIDTH; MAX_HIDDEN_LAYERS]).unwrap();
+        with(vec![]).unwrap();
+        for (hidden, problem) in [
+            (
+                vec![50_000, 50_000],
+                "layer 0 has 50000 units, expected 1 to 4096",
+            ),
+            (vec![64, 0], "layer 1 has 0 units"),
+            (vec![16; 9], "has 9 layers, at most 8"),
+        ] {
+            let err = with(hidden).unwrap_err().to_string();
+            assert!(err.contains("`hidden`") && err.contains(problem), "{err}");
+        }
     }
 }

@@ -166,6 +166,45 @@ impl ActorCritic {
         })
     }
 
+    /// The name and shape of every variable [`ActorCritic::new`] creates for these sizes,
+    /// sorted by name as [`ActorCritic::named_parameters`], computed without building
+    /// anything (the checkpoint loader compares them with the stored tensors before it
+    /// allocates a network).
+    pub fn parameter_shapes(
+        obs_size: usize,
+        action_size: usize,
+        hidden: &[usize],
+        log_std: LogStd,
+    ) -> Vec<(String, Vec<i64>)> {
+        let (obs, act) = (obs_size as i64, action_size as i64);
+        let last = hidden.last().map_or(obs, |&h| h as i64);
+        let mut shapes = Vec::with_capacity(4 * hidden.len() + 6);
+        for net in ["actor", "critic"] {
+            let mut width = obs;
+            for (i, &size) in hidden.iter().enumerate() {
+                let size = size as i64;
+                shapes.push((format!("{net}.hidden.{i}.weight"), vec![size, width]));
+                shapes.push((format!("{net}.hidden.{i}.bias"), vec![size]));
+                width = size;
+            }
+        }
+        shapes.push(("actor.mean.weight".to_owned(), vec![act, last]));
+        shapes.push(("actor.mean.bias".to_owned(), vec![act]));
+        match log_std {
+            LogStd::StateIndependent { .. } => {
+                shapes.push(("actor.log_std".to_owned(), vec![1, act]));
+            }
+            LogStd::StateDependent { .. } => {
+                shapes.push(("actor.log_std.weight".to_owned(), vec![act, last]));
+                shapes.push(("actor.log_std.bias".to_owned(), vec![act]));
+            }
+        }
+        shapes.push(("critic.value.weight".to_owned(), vec![1, last]));
+        shapes.push(("critic.value.bias".to_owned(), vec![1]));
+        shapes.sort_by(|a, b| a.0.cmp(&b.0));
+        shapes
+    }
+
     /// Length of an observation row.
     pub fn obs_size(&self) -> usize {
         self.obs_size
@@ -385,6 +424,28 @@ mod tests {
         );
         for ((_, x), (_, y)) in pa.iter().zip(&pb) {
             assert!(x.equal(y));
+        }
+    }
+
+    #[test]
+    fn parameter_shapes_are_those_of_the_built_network() {
+        for hidden in [vec![], vec![8], vec![8, 5, 3]] {
+            for log_std in [
+                LogStd::StateIndependent { init: 0.0 },
+                LogStd::StateDependent { init: 0.0 },
+            ] {
+                let built = ActorCritic::new(3, 2, &hidden, log_std, Device::Cpu, &mut rng())
+                    .unwrap()
+                    .named_parameters()
+                    .into_iter()
+                    .map(|(name, t)| (name, t.size()))
+                    .collect::<Vec<_>>();
+                assert_eq!(
+                    ActorCritic::parameter_shapes(3, 2, &hidden, log_std),
+                    built,
+                    "{hidden:?} {log_std:?}"
+                );
+            }
         }
     }
 

@@ -184,6 +184,49 @@ fn shape_mismatch_is_an_error() {
     );
 }
 
+/// A header whose `hidden` sizes exceed the bounds (at most 8 layers of at most 4096 units)
+/// is refused at once with an error naming the file and the field: a corrupt
+/// `hidden: [50000, 50000]` used to make the loader build (and allocate) the network first.
+#[test]
+fn oversized_hidden_layers_are_refused_before_building() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = dir.path().join("good.safetensors");
+    trained()
+        .save(&good, LAYOUT, &serde_json::Value::Null)
+        .unwrap();
+    let checkpoint = Checkpoint::read(&good, LAYOUT).unwrap();
+    let tensors: Vec<_> = checkpoint
+        .tensors()
+        .iter()
+        .map(|(n, t)| (n.clone(), t.shallow_clone()))
+        .collect();
+    // the small cases first: without the bound they fail later, on a tensor's shape
+    for (hidden, problem) in [
+        (vec![4097, 64], "layer 0 has 4097 units, expected 1 to 4096"),
+        (vec![16; 9], "has 9 layers, at most 8"),
+        (vec![50_000, 50_000], "layer 0 has 50000 units"),
+    ] {
+        let mut header = checkpoint.header.clone();
+        header.config.hidden = hidden;
+        let bad = dir.path().join("bad.safetensors");
+        Checkpoint::write(&bad, &header, &tensors).unwrap();
+        for err in [
+            InferencePolicy::load(&bad, LAYOUT)
+                .err()
+                .unwrap()
+                .to_string(),
+            Trainer::load(&bad, LAYOUT).err().unwrap().to_string(),
+        ] {
+            assert!(
+                err.contains(&bad.display().to_string())
+                    && err.contains("`hidden`")
+                    && err.contains(problem),
+                "{err}"
+            );
+        }
+    }
+}
+
 /// The weights are plain safetensors: tch's own `VarStore::load` reads them (skipping
 /// Adam's tensors) into variables of the same names.
 #[test]

@@ -29,6 +29,13 @@ pub enum RenderError {
     },
 }
 
+/// Smallest image side [px] that [`RenderOptions::validate`] accepts.
+pub const MIN_IMAGE_SIZE: u32 = 16;
+
+/// Largest image side [px] that [`RenderOptions::validate`] accepts: an 8192 x 8192 frame
+/// takes 256 MiB as RGBA (and fits a GIF's 16-bit sizes).
+pub const MAX_IMAGE_SIZE: u32 = 8192;
+
 /// What to draw and how large.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RenderOptions {
@@ -42,6 +49,42 @@ pub struct RenderOptions {
     pub center: Option<Point>,
     /// Seconds of the ego's logged future drawn ahead of it.
     pub future_s: f64,
+}
+
+impl RenderOptions {
+    /// Checks the options before anything is allocated: `width` and `height` in
+    /// [`MIN_IMAGE_SIZE`]`..=`[`MAX_IMAGE_SIZE`], a positive finite `pixels_per_meter`, a
+    /// finite `center` and a finite non-negative `future_s`.
+    pub fn validate(&self) -> Result<(), RenderError> {
+        for (name, v) in [("width", self.width), ("height", self.height)] {
+            if !(MIN_IMAGE_SIZE..=MAX_IMAGE_SIZE).contains(&v) {
+                return Err(RenderError::Options(format!(
+                    "{name} {v} px: expected {MIN_IMAGE_SIZE} to {MAX_IMAGE_SIZE} px"
+                )));
+            }
+        }
+        if !(self.pixels_per_meter.is_finite() && self.pixels_per_meter > 0.0) {
+            return Err(RenderError::Options(format!(
+                "pixels_per_meter {}: expected a positive finite scale",
+                self.pixels_per_meter
+            )));
+        }
+        if let Some(c) = self
+            .center
+            .filter(|c| !(c[0].is_finite() && c[1].is_finite()))
+        {
+            return Err(RenderError::Options(format!(
+                "center {c:?}: expected finite coordinates"
+            )));
+        }
+        if !(self.future_s.is_finite() && self.future_s >= 0.0) {
+            return Err(RenderError::Options(format!(
+                "future_s {}: expected a finite non-negative duration",
+                self.future_s
+            )));
+        }
+        Ok(())
+    }
 }
 
 impl Default for RenderOptions {
@@ -265,6 +308,7 @@ fn draw(
     sim: Option<(&SimulationHistory, usize)>,
     o: &RenderOptions,
 ) -> Result<Image, RenderError> {
+    o.validate()?;
     if frame >= s.frames() {
         return Err(RenderError::Options(format!(
             "frame {frame} is beyond the scenario's {} frames",
@@ -333,7 +377,7 @@ fn draw(
 
     // Logged ego future (and past) as a line with dots every second.
     let horizon = (o.future_s * 1e6 / s.dt_us as f64).round() as usize;
-    let last = (frame + horizon).min(s.frames() - 1);
+    let last = frame.saturating_add(horizon).min(s.frames() - 1);
     let future: Vec<Point> = s.ego[frame..=last]
         .iter()
         .map(|e| {
@@ -450,17 +494,36 @@ fn write_gif(
     path: &Path,
     mut frame_of: impl FnMut(usize) -> Result<Image, RenderError>,
 ) -> Result<(), RenderError> {
+    o.validate()?;
     let werr = |m: String| RenderError::Write {
         path: path.display().to_string(),
         message: m,
     };
-    let (w, h) = (o.width as u16, o.height as u16);
+    let side = |name: &str, v: u32| {
+        u16::try_from(v).map_err(|_| {
+            RenderError::Options(format!(
+                "{name} {v} px: a GIF frame is at most {} px",
+                u16::MAX
+            ))
+        })
+    };
+    let (w, h) = (side("width", o.width)?, side("height", o.height)?);
+    let stride = stride.max(1);
+    // centiseconds per frame
+    let delay = stride
+        .checked_mul(10)
+        .and_then(|d| u16::try_from(d).ok())
+        .ok_or_else(|| {
+            RenderError::Options(format!(
+                "stride {stride}: a GIF frame lasts at most {} steps",
+                u16::MAX / 10
+            ))
+        })?;
     let mut bytes = Vec::new();
     {
         let mut enc = gif::Encoder::new(&mut bytes, w, h, &[]).map_err(|e| werr(e.to_string()))?;
         enc.set_repeat(gif::Repeat::Infinite)
             .map_err(|e| werr(e.to_string()))?;
-        let stride = stride.max(1);
         for f in items {
             let img = frame_of(f)?;
             let mut rgba: Vec<u8> = img
@@ -473,7 +536,7 @@ fn write_gif(
                 })
                 .collect();
             let mut frame = gif::Frame::from_rgba_speed(w, h, &mut rgba, 10);
-            frame.delay = (10 * stride) as u16; // centiseconds
+            frame.delay = delay;
             enc.write_frame(&frame).map_err(|e| werr(e.to_string()))?;
         }
     }

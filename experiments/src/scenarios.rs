@@ -62,7 +62,7 @@ pub struct RenderArgs {
     /// Output file (default: NAME.png or NAME.gif beside the scenario).
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Image size in pixels (square).
+    /// Image size in pixels (square), 16 to 8192.
     #[arg(long, default_value_t = 800)]
     size: u32,
     /// Scale in pixels per metre.
@@ -284,6 +284,19 @@ fn info(file: &Path) -> Result<ExitCode> {
 
 /// `gapsim render`.
 pub fn render(args: RenderArgs) -> Result<ExitCode> {
+    // Bad options fail before the scenario is loaded (or simulated) and before any image
+    // is allocated.
+    if !args.t.is_finite() {
+        bail!("--t {}: expected a finite time in seconds", args.t);
+    }
+    let opts = RenderOptions {
+        width: args.size,
+        height: args.size,
+        pixels_per_meter: args.scale,
+        ..RenderOptions::default()
+    };
+    opts.validate()
+        .with_context(|| format!("--size {} --scale {}", args.size, args.scale))?;
     let mut all = load_any(&args.scenario)?;
     let pick = match (&args.index, &args.scenario_type) {
         (Some(i), _) => *i,
@@ -310,12 +323,6 @@ pub fn render(args: RenderArgs) -> Result<ExitCode> {
         );
     }
     let s = all.swap_remove(pick);
-    let opts = RenderOptions {
-        width: args.size,
-        height: args.size,
-        pixels_per_meter: args.scale,
-        ..RenderOptions::default()
-    };
     let ext = if args.gif { "gif" } else { "png" };
     let out = args
         .out

@@ -21,7 +21,7 @@ pub struct TrackArgs {
     /// Vehicle model: kinematic (nuPlan's bicycle, default) or dynamic.
     #[arg(long, default_value = "kinematic")]
     vehicle_model: String,
-    /// Actuator transport delay in steps (0: none).
+    /// Actuator transport delay in steps (0: none; at most 50, 5 s).
     #[arg(long, default_value_t = 0)]
     actuator_delay: usize,
     /// Saturate the commanded acceleration at this value [m/s^2].
@@ -70,7 +70,9 @@ pub fn track(args: TrackArgs) -> Result<ExitCode> {
         max_accel: args.max_accel,
         max_steering_rate: args.max_steering_rate,
     };
-    actuator.validate().context("bad actuator option")?;
+    actuator.validate().context(
+        "bad actuator option (--actuator-delay, --max-accel, --max-decel or --max-steering-rate)",
+    )?;
     let case = TrackingCase::load(&args.case)?;
     let states = case.run(&args.case, kind, model, actuator)?;
     let result = TrackingResult::from_states(&case.name, kind.name(), &states);

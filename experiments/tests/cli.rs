@@ -110,6 +110,31 @@ fn dynamic_model_and_actuator_options_run() {
     assert_eq!(r["states"]["x"].as_array().unwrap().len(), 21);
 }
 
+/// A delay beyond 50 steps (5 s) is refused before the delay line is allocated (the largest
+/// `usize` used to overflow its capacity).
+#[test]
+fn actuator_delay_is_bounded() {
+    let d = scratch_dir("delay");
+    let p = write(&d, "case.json", &straight_case().to_string());
+    for delay in ["51", "18446744073709551615"] {
+        let out = gapsim()
+            .args(["track", p.to_str().unwrap(), "--controller", "lqr"])
+            .args(["--actuator-delay", delay])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{delay}");
+        assert!(
+            err.contains("--actuator-delay")
+                && err.contains(&format!(
+                    "`delay_steps` must be at most 50 (5 s at 10 Hz), got {delay}"
+                ))
+                && !err.contains("panicked"),
+            "{err}"
+        );
+    }
+}
+
 #[test]
 fn malformed_case_names_the_missing_field() {
     let d = scratch_dir("missing");
@@ -424,6 +449,63 @@ fn womd_scenario(d: &Path) -> PathBuf {
         String::from_utf8_lossy(&out.stderr)
     );
     d.join("womd_1c365f15b70ebdbf.json")
+}
+
+/// Bad render options (an image too large to allocate or too small, a non-finite time) are
+/// errors naming the argument, before the scenario is loaded; a scenario with a negative
+/// ego box is an error naming `ego_size` (it used to simulate and score).
+#[test]
+fn bad_render_options_and_scenario_values_are_named() {
+    let d = scratch_dir("render-bad");
+    let scenario = womd_scenario(&d);
+    let png = d.join("bad.png");
+    for (args, message) in [
+        (
+            &["--size", "200000"][..],
+            "--size 200000 --scale 8: render: width 200000 px: expected 16 to 8192 px",
+        ),
+        (&["--size", "8"], "--size 8 --scale 8: render: width 8 px"),
+        (&["--size", "200000", "--gif"], "--size 200000"),
+        (
+            &["--scale", "0"],
+            "--size 800 --scale 0: render: pixels_per_meter 0",
+        ),
+        (&["--t", "NaN"], "--t NaN: expected a finite time"),
+        (&["--t", "inf"], "--t inf: expected a finite time"),
+        (
+            &["--tracker", "perfect", "--t", "NaN"],
+            "--t NaN: expected a finite time",
+        ),
+    ] {
+        let out = gapsim()
+            .arg("render")
+            .arg(&scenario)
+            .args(args)
+            .arg("--out")
+            .arg(&png)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?}");
+        assert!(
+            err.contains(message) && !err.contains("panicked"),
+            "{args:?}: {err}"
+        );
+    }
+    assert!(!png.exists());
+
+    let mut s: Value = serde_json::from_str(&std::fs::read_to_string(&scenario).unwrap()).unwrap();
+    s["ego_size"] = json!([-5.0, 2.3]);
+    let bad = write(&d, "negative.json", &s.to_string());
+    for command in [&["scenario", "info"][..], &["simulate", "--suite"]] {
+        let out = gapsim().args(command).arg(&bad).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{command:?}");
+        assert!(
+            err.contains("negative.json") && err.contains("ego_size"),
+            "{command:?}: {err}"
+        );
+    }
 }
 
 /// `train-adapter` on one scenario with a tiny network: 6 updates of 4 envs x 64 steps.

@@ -10,6 +10,18 @@ use tch::{Device, Kind, Tensor};
 
 use crate::error::PlannerError;
 
+/// Agent categories of `agent.category` (ego, vehicle, pedestrian, bicycle): the rows of
+/// the network's agent type embedding.
+pub const AGENT_CATEGORIES: i64 = 4;
+
+/// Polygon types of `map.polygon_type` (lane, lane connector, crosswalk): the rows of the
+/// network's polygon type embedding.
+pub const POLYGON_TYPES: i64 = 3;
+
+/// Traffic-light statuses of `map.polygon_tl_status` (green, yellow, red, unknown): the rows
+/// of the network's traffic-light embedding.
+pub const TRAFFIC_LIGHT_STATUSES: i64 = 4;
+
 /// Network inputs (and, for training, targets), one tensor per field.
 #[derive(Debug)]
 pub struct Batch {
@@ -109,7 +121,8 @@ impl Batch {
     }
 
     /// Builds a batch from tensors named as in the original pipeline (`agent.position`, ...;
-    /// extra names are ignored), checking each field's rank, dtype and the shared sizes.
+    /// extra names are ignored), checking each field's rank, dtype, the shared sizes and
+    /// the category values ([`Batch::check_categories`]).
     pub fn from_named(mut named: HashMap<String, Tensor>) -> Result<Self, PlannerError> {
         let mut take = |i: usize| -> Result<Tensor, PlannerError> {
             let (name, rank, kind) = FIELDS[i];
@@ -152,6 +165,7 @@ impl Batch {
             target: None,
         };
         batch.check_shapes()?;
+        batch.check_categories()?;
         Ok(batch)
     }
 
@@ -225,6 +239,57 @@ impl Batch {
                 field: "agent.position / map.valid_mask".to_owned(),
                 problem: format!("need B, A, M >= 1 and P >= 2, got B {b}, A {a}, M {mm}, P {pts}"),
             });
+        }
+        Ok(())
+    }
+
+    /// Checks that the fields the network looks up in embeddings hold integers below the
+    /// embedding's size: `agent.category` (< [`AGENT_CATEGORIES`]), `map.polygon_type`
+    /// (< [`POLYGON_TYPES`]), `map.polygon_on_route` (0 or 1), `map.polygon_tl_status`
+    /// (< [`TRAFFIC_LIGHT_STATUSES`]). The error names the field, the first bad value and
+    /// its index (an out-of-range index would abort the embedding lookup).
+    pub fn check_categories(&self) -> Result<(), PlannerError> {
+        let fields: [(&str, &Tensor, i64); 4] = [
+            ("agent.category", &self.agent_category, AGENT_CATEGORIES),
+            ("map.polygon_type", &self.map_polygon_type, POLYGON_TYPES),
+            ("map.polygon_on_route", &self.map_polygon_on_route, 2),
+            (
+                "map.polygon_tl_status",
+                &self.map_polygon_tl_status,
+                TRAFFIC_LIGHT_STATUSES,
+            ),
+        ];
+        // (values as f64, valid mask) per field; NaN fails every comparison
+        let mut checked = Vec::with_capacity(fields.len());
+        for &(_, t, n) in &fields {
+            let x = t.f_to_kind(Kind::Double)?;
+            let ok = x
+                .f_ge(0.0)?
+                .f_logical_and(&x.f_lt(n as f64)?)?
+                .f_logical_and(&x.f_eq_tensor(&x.f_floor()?)?)?;
+            checked.push((x, ok));
+        }
+        // one device synchronisation for the common case of a valid batch
+        let all: Vec<Tensor> = checked
+            .iter()
+            .map(|(_, ok)| ok.f_reshape([-1]))
+            .collect::<Result<_, _>>()?;
+        if Tensor::f_cat(&all, 0)?.f_all()?.f_int64_value(&[])? != 0 {
+            return Ok(());
+        }
+        for (&(field, _, n), (x, ok)) in fields.iter().zip(&checked) {
+            let bad = ok.f_logical_not()?.f_nonzero()?.f_to_device(Device::Cpu)?;
+            if bad.size()[0] > 0 {
+                let index = Vec::<i64>::try_from(bad.f_get(0)?)?;
+                let value = x.f_double_value(&index)?;
+                return Err(PlannerError::Batch {
+                    field: field.to_owned(),
+                    problem: format!(
+                        "value {value} at {index:?} is not an index of its {n}-entry embedding \
+                         (expected an integer in 0..{n})"
+                    ),
+                });
+            }
         }
         Ok(())
     }

@@ -66,7 +66,7 @@ impl PlanNetwork for PlanTfNetwork {
     }
 
     fn plan_poses(&self, batch: &Batch) -> Result<Tensor, PlannerError> {
-        Ok(self.model.forward_t(batch, false).output_trajectory)
+        Ok(self.model.f_forward_t(batch, false)?.output_trajectory)
     }
 }
 

@@ -627,6 +627,84 @@ fn only_the_history_frames_are_read_and_any_batch_size_works() {
     assert!(net.f_forward_t(&short, false).is_err());
 }
 
+/// Category values outside the embeddings (or not integers, or NaN) are errors naming the
+/// input, the value and its index, before the forward (an out-of-range index used to panic
+/// in the embedding lookup); the named-tensor entry point checks them too.
+#[test]
+fn out_of_range_categories_are_errors_naming_the_input() {
+    let _g = serial();
+    tch::manual_seed(13);
+    let cfg = PlanTfConfig {
+        dim: 32,
+        encoder_depth: 1,
+        num_heads: 4,
+        ..PlanTfConfig::paper()
+    };
+    let vs = nn::VarStore::new(Device::Cpu);
+    let net = PlanTf::new(vs.root(), &cfg).unwrap();
+    let good = synthetic_batch(2, 3, 4, 21, 80);
+    net.f_forward_t(&good, false).unwrap();
+    type Edit = fn(&Batch);
+    let cases: [(Edit, &str, &str); 5] = [
+        (
+            |b| {
+                let _ = b.agent_category.get(0).get(1).fill_(7.0);
+            },
+            "agent.category",
+            "value 7 at [0, 1]",
+        ),
+        (
+            |b| {
+                let _ = b.agent_category.get(1).get(0).fill_(-1.0);
+            },
+            "agent.category",
+            "value -1 at [1, 0]",
+        ),
+        (
+            |b| {
+                let _ = b.map_polygon_type.get(0).get(2).fill_(3.0);
+            },
+            "map.polygon_type",
+            "value 3 at [0, 2]",
+        ),
+        (
+            |b| {
+                let _ = b.map_polygon_tl_status.get(1).get(3).fill_(f64::NAN);
+            },
+            "map.polygon_tl_status",
+            "value NaN at [1, 3]",
+        ),
+        (
+            |b| {
+                let _ = b.map_polygon_tl_status.get(0).get(0).fill_(1.5);
+            },
+            "map.polygon_tl_status",
+            "value 1.5 at [0, 0]",
+        ),
+    ];
+    for (edit, field, value) in cases {
+        let batch = slice_batch(&good, 0, 2);
+        edit(&batch);
+        let err = net.f_forward_t(&batch, false).unwrap_err().to_string();
+        assert!(
+            err.contains(&format!("batch field `{field}`: {value}")),
+            "{field}: {err}"
+        );
+        let named: HashMap<String, Tensor> = model_inputs(&batch);
+        let err = Batch::from_named(named).unwrap_err().to_string();
+        assert!(err.contains(field) && err.contains(value), "{err}");
+    }
+}
+
+/// The batch's input tensors by their original names.
+fn model_inputs(batch: &Batch) -> HashMap<String, Tensor> {
+    gapsim_planner::batch::FIELDS
+        .iter()
+        .zip(batch.inputs())
+        .map(|((name, _, _), t)| (name.to_string(), t.shallow_clone()))
+        .collect()
+}
+
 #[test]
 fn ablation_switches_build_and_run() {
     let _g = serial();

@@ -920,16 +920,25 @@ fn refined_targets_start_at_the_perturbed_state_and_join_the_expert_at_step_n() 
         (f64::from(first[0]) - (0.1 * v + 0.005 * a)).abs() < 0.02,
         "{first:?} at v {v}, a {a}"
     );
-    assert!(f64::from(first[1]).abs() < 0.02 && f64::from(first[2]).abs() < 0.05, "{first:?}");
+    assert!(
+        f64::from(first[1]).abs() < 0.02 && f64::from(first[2]).abs() < 0.05,
+        "{first:?}"
+    );
     let snap = target(&plain, 0);
-    assert!(f64::from(snap[1]).abs() > 0.3, "plain target snaps back: {snap:?}");
+    assert!(
+        f64::from(snap[1]).abs() > 0.3,
+        "plain target snaps back: {snap:?}"
+    );
     // steps between move on smoothly: no pose-to-pose jump larger than the end's spacing
     let step = |s: &SceneFeatures, f: usize| {
         let (p, q) = (target(s, f), target(s, f + 1));
         f64::from(q[0] - p[0]).hypot(f64::from(q[1] - p[1]))
     };
     let largest = (0..19).map(|f| step(&x, f)).fold(0.0, f64::max);
-    assert!(largest < 2.0 * step(&x, 19).max(0.1 * v), "largest step {largest}");
+    assert!(
+        largest < 2.0 * step(&x, 19).max(0.1 * v),
+        "largest step {largest}"
+    );
     // no refinement when the sample was not perturbed
     let mut y = orig.clone();
     assert!(!Augmenter::new(

@@ -195,6 +195,16 @@ def test_render_one_frame_per_env(suite):
     assert all(f.shape == (64, 80, 3) and f.dtype == np.uint8 for f in frames)
 
 
+@pytest.mark.parametrize("size", [(200000, 200000), (8, 80)])
+def test_render_size_out_of_bounds_raises_value_error(suite, size):
+    # 200000 x 200000 used to abort the process (a 160 GB allocation)
+    env = gapsim.TrackingVectorEnv(num_envs=1, suite=suite, render_mode="rgb_array",
+                                   render_size=size)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="(width|height) .* px: expected 16 to 8192 px"):
+        env.render()
+
+
 def test_same_step_mode_declared(suite):
     env = gapsim.TrackingVectorEnv(num_envs=2, suite=suite, config={"autoreset": "same_step"})
     assert env.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP

@@ -7,6 +7,10 @@ use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 use thiserror::Error;
 
+/// Longest transport delay [`ActuatorConfig::validate`] accepts, in steps: 5 s at 10 Hz
+/// (far beyond any real actuator; the delay line is allocated up front).
+pub const MAX_DELAY_STEPS: usize = 50;
+
 /// Why an actuator configuration is invalid.
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum ActuatorError {
@@ -19,6 +23,15 @@ pub enum ActuatorError {
         expected: &'static str,
         /// The value given.
         value: f64,
+    },
+    /// The transport delay exceeds [`MAX_DELAY_STEPS`].
+    #[error(
+        "actuator `delay_steps` must be at most {} (5 s at 10 Hz), got {steps}",
+        MAX_DELAY_STEPS
+    )]
+    DelayTooLong {
+        /// The delay given [steps].
+        steps: usize,
     },
 }
 
@@ -36,8 +49,13 @@ pub struct ActuatorConfig {
 }
 
 impl ActuatorConfig {
-    /// Checks the limits.
+    /// Checks the delay (at most [`MAX_DELAY_STEPS`]) and the limits.
     pub fn validate(&self) -> Result<(), ActuatorError> {
+        if self.delay_steps > MAX_DELAY_STEPS {
+            return Err(ActuatorError::DelayTooLong {
+                steps: self.delay_steps,
+            });
+        }
         let check = |name, v: Option<f64>, ok: fn(f64) -> bool, expected| match v {
             Some(value) if !value.is_finite() || !ok(value) => Err(ActuatorError::BadLimit {
                 name,
@@ -174,5 +192,21 @@ mod tests {
             ..Default::default()
         })
         .is_err());
+    }
+
+    #[test]
+    fn bounds_the_delay_before_allocating_the_line() {
+        let at = |delay_steps| {
+            Actuator::new(ActuatorConfig {
+                delay_steps,
+                ..Default::default()
+            })
+        };
+        assert!(at(MAX_DELAY_STEPS).is_ok());
+        for steps in [MAX_DELAY_STEPS + 1, usize::MAX] {
+            let e = at(steps).unwrap_err();
+            assert_eq!(e, ActuatorError::DelayTooLong { steps });
+            assert!(e.to_string().contains("delay_steps"), "{e}");
+        }
     }
 }

@@ -61,7 +61,9 @@ impl RewardTerms {
     /// The weighted terms of one step.
     pub fn compute(w: &RewardWeights, input: &RewardInput) -> Self {
         let indicator = |b: bool| f64::from(u8::from(b));
-        let RewardInput { u, u_prev, state, .. } = *input;
+        let RewardInput {
+            u, u_prev, state, ..
+        } = *input;
         let du = [u[0] - u_prev[0], u[1] - u_prev[1]];
         let jerk = (state.ax - input.prev.ax) / input.dt;
         let tracking = input
@@ -100,7 +102,11 @@ pub fn comfort_excess(state: &EgoState, prev: &EgoState, dt: f64, rear_axle_to_c
     let excess = |v: f64, bound: f64| (v.abs() / bound - 1.0).max(0.0);
     let (lon, lat) = state.center_acceleration(rear_axle_to_center);
     let (prev_lon, _) = prev.center_acceleration(rear_axle_to_center);
-    let lon_bound = if lon < 0.0 { -MIN_LON_ACCEL } else { MAX_LON_ACCEL };
+    let lon_bound = if lon < 0.0 {
+        -MIN_LON_ACCEL
+    } else {
+        MAX_LON_ACCEL
+    };
     let magnitude = state.ax.hypot(state.ay);
     let prev_magnitude = prev.ax.hypot(prev.ay);
     excess(lon, lon_bound)

@@ -127,7 +127,10 @@ impl PlanMemory {
     ) {
         self.newest = (self.newest + 1) % MAX_TRACKING_HORIZON;
         self.len = (self.len + 1).min(horizon);
-        for (k, p) in self.predictions[self.newest][..horizon].iter_mut().enumerate() {
+        for (k, p) in self.predictions[self.newest][..horizon]
+            .iter_mut()
+            .enumerate()
+        {
             *p = predict(now + (k as i64 + 1) * step_us).unwrap_or([f64::NAN; 2]);
         }
     }
@@ -972,7 +975,9 @@ mod tests {
         // the step 0 -> 0.1 s lands at x = 0.9: 0.1 m short of the only plan's 1.0
         assert_eq!(m.deviations(0.9, 0.0, &mut out), 1);
         assert!((out[0] - 0.1).abs() < 1e-12);
-        m.record(step, step, 3, |t| Some([1.1 + 9.0 * us_to_s(t - step), 0.0]));
+        m.record(step, step, 3, |t| {
+            Some([1.1 + 9.0 * us_to_s(t - step), 0.0])
+        });
         // the step 0.1 -> 0.2 s lands at x = 2.0: the new plan predicted 2.0, the old 2.0
         // too; at x = 1.9 both are 0.1 m away
         assert_eq!(m.deviations(1.9, 0.0, &mut out), 2);

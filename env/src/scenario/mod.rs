@@ -13,6 +13,7 @@ pub use format::{
     Suite,
 };
 
+use crate::geometry::Point;
 use crate::map::Map;
 use crate::state::EgoState;
 use serde::{Deserialize, Serialize};
@@ -250,7 +251,12 @@ impl Scenario {
         c
     }
 
-    /// Checks internal consistency: log lengths, time stamps, references into the map.
+    /// Checks internal consistency: log lengths, time stamps, references into the map, and
+    /// the values the simulator and the metrics rely on: a positive finite `ego_size`,
+    /// finite ego states, finite agent states where valid, positive finite agent boxes,
+    /// positive finite lane widths, finite non-negative speed limits, and map polygons of at
+    /// least 3 finite vertices. The error names the first bad field (`ego_size`,
+    /// `agents[3].states[10].x`, `map.lanes[2].width`, ...).
     pub fn validate(&self) -> Result<(), String> {
         let n = self.ego.len();
         if self.format != SCENARIO_FORMAT {
@@ -268,9 +274,15 @@ impl Scenario {
                 self.history_frames, self.iterations
             ));
         }
+        if !self.ego_size.iter().all(|&v| v.is_finite() && v > 0.0) {
+            return Err(format!(
+                "ego_size: expected a positive finite (length, width) [m], got [{}, {}]",
+                self.ego_size[0], self.ego_size[1]
+            ));
+        }
         for (k, s) in self.ego.iter().enumerate() {
-            if !s.is_finite() {
-                return Err(format!("ego[{k}]: non-finite value"));
+            if let Some((field, v)) = ego_fields(s).into_iter().find(|(_, v)| !v.is_finite()) {
+                return Err(format!("ego[{k}].{field}: must be finite, got {v}"));
             }
             if k > 0 && s.time_us != self.ego[k - 1].time_us + self.dt_us {
                 return Err(format!(
@@ -287,8 +299,33 @@ impl Scenario {
                     a.states.len()
                 ));
             }
-            if !(a.length > 0.0 && a.width > 0.0) {
-                return Err(format!("agents[{i}]: box size must be positive"));
+            for (field, v) in [("length", a.length), ("width", a.width)] {
+                if !(v.is_finite() && v > 0.0) {
+                    return Err(format!(
+                        "agents[{i}].{field}: must be positive and finite, got {v}"
+                    ));
+                }
+            }
+            // The height is only carried along (nothing reads it): finite is enough.
+            if !a.height.is_finite() {
+                return Err(format!(
+                    "agents[{i}].height: must be finite, got {}",
+                    a.height
+                ));
+            }
+            for (k, st) in a.states.iter().enumerate().filter(|(_, st)| st.valid) {
+                let fields = [
+                    ("x", st.x),
+                    ("y", st.y),
+                    ("heading", st.heading),
+                    ("vx", st.vx),
+                    ("vy", st.vy),
+                ];
+                if let Some((field, v)) = fields.into_iter().find(|(_, v)| !v.is_finite()) {
+                    return Err(format!(
+                        "agents[{i}].states[{k}].{field}: must be finite where valid, got {v}"
+                    ));
+                }
             }
         }
         for (i, t) in self.traffic_lights.iter().enumerate() {
@@ -310,6 +347,102 @@ impl Scenario {
                 return Err(format!("route[{i}]: roadblock {r} is not in the map"));
             }
         }
-        Ok(())
+        validate_map_values(&self.map)
     }
+}
+
+/// The float fields of an ego state, by name.
+fn ego_fields(s: &EgoState) -> [(&'static str, f64); 11] {
+    [
+        ("x", s.x),
+        ("y", s.y),
+        ("heading", s.heading),
+        ("vx", s.vx),
+        ("vy", s.vy),
+        ("ax", s.ax),
+        ("ay", s.ay),
+        ("steering_angle", s.steering_angle),
+        ("steering_rate", s.steering_rate),
+        ("yaw_rate", s.yaw_rate),
+        ("yaw_accel", s.yaw_accel),
+    ]
+}
+
+/// The map's values beyond what [`Map::new`] checks (references, lane polylines): lane
+/// widths and speed limits, polygons, traffic-light positions and drawn lines.
+fn validate_map_values(map: &Map) -> Result<(), String> {
+    for (i, l) in map.lanes.iter().enumerate() {
+        if !(l.width.is_finite() && l.width > 0.0) {
+            return Err(format!(
+                "map.lanes[{i}].width: must be positive and finite, got {}",
+                l.width
+            ));
+        }
+        // 0 is allowed: nuPlan's speed-limit metric reads a limit of 0 as unknown (as
+        // `None`), and the generator's layouts accept a limit of 0. The importers give
+        // `None` (WOMD) or positive limits only (ScenarioNet).
+        if let Some(v) = l.speed_limit.filter(|v| !(v.is_finite() && *v >= 0.0)) {
+            return Err(format!(
+                "map.lanes[{i}].speed_limit: must be finite and non-negative, got {v}"
+            ));
+        }
+    }
+    let polygons = map
+        .crosswalks
+        .iter()
+        .enumerate()
+        .map(|(i, p)| (format!("map.crosswalks[{i}]"), p))
+        .chain(
+            map.intersections
+                .iter()
+                .enumerate()
+                .map(|(i, p)| (format!("map.intersections[{i}]"), p)),
+        )
+        .chain(
+            map.stop_lines
+                .iter()
+                .enumerate()
+                .map(|(i, s)| (format!("map.stop_lines[{i}].polygon"), &s.polygon)),
+        )
+        .chain(
+            map.drivable
+                .iter()
+                .enumerate()
+                .map(|(i, a)| (format!("map.drivable[{i}].polygon"), &a.polygon)),
+        );
+    for (field, p) in polygons {
+        if p.vertices.len() < 3 {
+            return Err(format!(
+                "{field}: a polygon needs at least 3 vertices, got {}",
+                p.vertices.len()
+            ));
+        }
+        if let Some(k) = p.vertices.iter().position(|v| !finite_point(*v)) {
+            return Err(format!(
+                "{field}[{k}]: vertex coordinates must be finite, got {:?}",
+                p.vertices[k]
+            ));
+        }
+    }
+    for (i, t) in map.traffic_lights.iter().enumerate() {
+        if !finite_point(t.position) {
+            return Err(format!(
+                "map.traffic_lights[{i}].position: must be finite, got {:?}",
+                t.position
+            ));
+        }
+    }
+    for (i, l) in map.lines.iter().enumerate() {
+        if let Some(k) = l.line.points().iter().position(|v| !finite_point(*v)) {
+            return Err(format!(
+                "map.lines[{i}].line[{k}]: point coordinates must be finite, got {:?}",
+                l.line.points()[k]
+            ));
+        }
+    }
+    Ok(())
+}
+
+fn finite_point(p: Point) -> bool {
+    p[0].is_finite() && p[1].is_finite()
 }

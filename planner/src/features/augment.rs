@@ -361,7 +361,11 @@ pub fn refine_target(sample: &mut SceneFeatures, steps: usize, v: f64, a: f64) {
     let duration = steps as f64 * TARGET_DT;
     let mut coef = [[0.0; 6]; 2];
     for (axis, c) in coef.iter_mut().enumerate() {
-        let (p0, p1, p2) = (xy(before, axis), xy(Some(end), axis), xy(Some(end + 1), axis));
+        let (p0, p1, p2) = (
+            xy(before, axis),
+            xy(Some(end), axis),
+            xy(Some(end + 1), axis),
+        );
         let (v1, a1) = (
             (p2 - p0) / (2.0 * TARGET_DT),
             (p2 - 2.0 * p1 + p0) / (TARGET_DT * TARGET_DT),
@@ -408,11 +412,7 @@ fn quintic(p0: f64, v0: f64, a0: f64, p1: f64, v1: f64, a1: f64, t: f64) -> [f64
 fn eval(c: &[f64; 6], t: f64, derivative: usize) -> f64 {
     match derivative {
         0 => c.iter().rev().fold(0.0, |acc, &ci| acc * t + ci),
-        _ => {
-            (1..6)
-                .rev()
-                .fold(0.0, |acc, i| acc * t + i as f64 * c[i])
-        }
+        _ => (1..6).rev().fold(0.0, |acc, i| acc * t + i as f64 * c[i]),
     }
 }
 
@@ -424,7 +424,8 @@ mod refine_tests {
     fn the_quintic_meets_its_six_conditions() {
         let (p0, v0, a0, p1, v1, a1, t) = (0.3, 4.0, -0.5, 9.0, 5.0, 0.8, 2.0);
         let c = quintic(p0, v0, a0, p1, v1, a1, t);
-        let second = |x: f64| 2.0 * c[2] + 6.0 * c[3] * x + 12.0 * c[4] * x * x + 20.0 * c[5] * x * x * x;
+        let second =
+            |x: f64| 2.0 * c[2] + 6.0 * c[3] * x + 12.0 * c[4] * x * x + 20.0 * c[5] * x * x * x;
         for (got, want) in [
             (eval(&c, 0.0, 0), p0),
             (eval(&c, 0.0, 1), v0),

@@ -9,11 +9,8 @@ use tch::{Kind, Tensor};
 use super::history::{gather_rows, history_features, scatter_rows, NatSequenceEncoder};
 use super::layers::{embedding, tap, Params, Taps};
 use super::state::EgoStateEncoder;
-use crate::batch::Batch;
+use crate::batch::{Batch, AGENT_CATEGORIES};
 use crate::config::PlanTfConfig;
-
-/// Agent categories (ego, vehicle, pedestrian, bicycle).
-const AGENT_TYPES: i64 = 4;
 
 /// `agent_encoder`: `history_encoder`, `ego_state_emb`, `type_emb`.
 ///
@@ -51,7 +48,7 @@ impl AgentEncoder {
                 cfg.dim,
                 cfg.state_dropout,
             ),
-            type_emb: embedding(p / "type_emb", AGENT_TYPES, cfg.dim),
+            type_emb: embedding(p / "type_emb", AGENT_CATEGORIES, cfg.dim),
             dim: cfg.dim,
             history_steps: cfg.history_steps,
             state_channel: cfg.state_channel,

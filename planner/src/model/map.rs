@@ -8,7 +8,7 @@ use tch::{Kind, Tensor};
 
 use super::history::{gather_rows, scatter_rows};
 use super::layers::{embedding, linear, tap, BatchNorm1d, Params, ReluMlp, Taps};
-use crate::batch::Batch;
+use crate::batch::{Batch, POLYGON_TYPES, TRAFFIC_LIGHT_STATUSES};
 
 /// `Sequential(Linear(i, h), BatchNorm1d(h), ReLU, Linear(h, o))`: children `0`, `1`, `3`.
 #[derive(Debug)]
@@ -114,9 +114,9 @@ impl MapEncoder {
         Self {
             polygon_encoder: PointsEncoder::new(p / "polygon_encoder", polygon_channel, dim),
             speed_limit_emb: ReluMlp::new(p / "speed_limit_emb", 1, dim, dim),
-            type_emb: embedding(p / "type_emb", 3, dim),
+            type_emb: embedding(p / "type_emb", POLYGON_TYPES, dim),
             on_route_emb: embedding(p / "on_route_emb", 2, dim),
-            traffic_light_emb: embedding(p / "traffic_light_emb", 4, dim),
+            traffic_light_emb: embedding(p / "traffic_light_emb", TRAFFIC_LIGHT_STATUSES, dim),
             unknown_speed_emb: embedding(p / "unknown_speed_emb", 1, dim),
         }
     }

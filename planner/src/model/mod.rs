@@ -124,7 +124,8 @@ impl PlanTf {
 
     /// Runs the network. `train` selects training behaviour (DropPath, SDE state dropout,
     /// BatchNorm batch statistics with running-stat update); randomness comes from torch's
-    /// generator. Panics on a malformed batch; see [`PlanTf::f_forward_t`].
+    /// generator. Panics on a malformed batch (shapes, category values); see
+    /// [`PlanTf::f_forward_t`].
     pub fn forward_t(&self, batch: &Batch, train: bool) -> ModelOutput {
         self.f_forward_t(batch, train)
             .unwrap_or_else(|e| panic!("PlanTf::forward_t: {e}"))
@@ -155,6 +156,7 @@ impl PlanTf {
         taps: Option<&Taps>,
     ) -> Result<ModelOutput, PlannerError> {
         batch.check_shapes()?;
+        batch.check_categories()?;
         let t = self.cfg.history_steps;
         let size = batch.agent_position.size();
         let (b, a, t_in) = (size[0], size[1], size[2]);

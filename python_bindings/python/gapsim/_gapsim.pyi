@@ -116,7 +116,7 @@ class RawVecEnv:
         ended."""
     def buffers(self) -> dict[str, np.ndarray]:
         """``obs``, ``final_obs`` (N x D float32), ``reward`` (N float32), ``terminated``,
-        ``truncated`` (N bool), ``reward_terms`` (N x 6 float32): read-only views of the
+        ``truncated`` (N bool), ``reward_terms`` (N x 8 float32): read-only views of the
         Rust memory, overwritten by every ``reset``/``step`` (after the first reset)."""
     def render(
         self, env: int = 0, width: int = 400, height: int = 400, pixels_per_meter: float = 6.0
