@@ -5,8 +5,8 @@ use gapsim::env::geometry::{OrientedBox, Pose};
 use gapsim::env::map::LaneKind;
 use gapsim::env::planner::IdmPlanner;
 use gapsim::env::scenario::generate::{ego_box, generate};
-use gapsim::env::scenario::{LightState, ScenarioType};
-use gapsim::env::sim::{simulate, SimMode};
+use gapsim::env::scenario::{LightState, Scenario, ScenarioType};
+use gapsim::env::sim::{simulate, SimMode, SimulationHistory};
 use gapsim::env::tracker::ControllerKind;
 
 fn run(
@@ -95,10 +95,38 @@ fn waits_at_a_red_light() {
             );
         }
     }
+    // the light it crossed under was red while it waited before it: a red light was met
+    assert!(
+        waited_at_red(&s, &h),
+        "the ego never stood before a red light"
+    );
     // and it does cross once the light turns green
     let last = h.ego.last().unwrap().center(d);
     let first = h.ego[0].center(d);
     assert!((last.x - first.x).hypot(last.y - first.y) > 20.0);
+}
+
+/// Whether the ego stood (below 0.5 m/s) on a lane, before the first connector it entered,
+/// while that connector's light was red.
+fn waited_at_red(s: &Scenario, h: &SimulationHistory) -> bool {
+    let d = 1.461;
+    let connector_at = |k: usize| {
+        let c = h.ego[k].center(d);
+        s.map
+            .lanes_containing([c.x, c.y])
+            .find(|&l| s.map.lane(l).kind == LaneKind::Connector)
+    };
+    let Some((entered, connector)) = (0..h.ego.len()).find_map(|k| connector_at(k).map(|l| (k, l)))
+    else {
+        return false;
+    };
+    let Some(light) = s.map.lane(connector).traffic_light else {
+        return false;
+    };
+    let Some(track) = s.traffic_lights.iter().find(|t| t.light == light) else {
+        return false;
+    };
+    (0..entered).any(|k| h.ego[k].vx < 0.5 && track.states[h.first_frame + k] == LightState::Red)
 }
 
 #[test]

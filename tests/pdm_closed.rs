@@ -80,6 +80,26 @@ fn waits_at_a_red_light_and_then_crosses() {
             });
         assert!(!(was_on_lane && all_red), "entered on red at iteration {k}");
     }
+    // a red light was met: the ego stood before the connector it later entered while that
+    // connector's light was red
+    let entered = (0..h.ego.len()).find_map(|k| {
+        let c = h.ego[k].center(d);
+        s.map
+            .lanes_containing([c.x, c.y])
+            .find(|&l| s.map.lane(l).kind == LaneKind::Connector)
+            .map(|l| (k, l))
+    });
+    let (k_in, connector) = entered.expect("the ego enters the intersection");
+    let light = s
+        .map
+        .lane(connector)
+        .traffic_light
+        .expect("a signalled connector");
+    let track = s.traffic_lights.iter().find(|t| t.light == light).unwrap();
+    assert!(
+        (0..k_in).any(|k| h.ego[k].vx < 0.5 && track.states[h.first_frame + k] == LightState::Red),
+        "the ego never stood before a red light"
+    );
     let (a, b) = (h.ego[0].center(d), h.ego.last().unwrap().center(d));
     assert!((a.x - b.x).hypot(a.y - b.y) > 20.0);
 }

@@ -5,7 +5,6 @@
 //! [`serial`] so that concurrently running tests do not interleave their draws.
 
 use std::collections::HashMap;
-use std::path::PathBuf;
 use std::sync::{Mutex, MutexGuard};
 use std::time::Instant;
 
@@ -15,6 +14,8 @@ use gapsim_planner::model::{self, imitation_loss, load_weights, save_weights};
 use gapsim_planner::{Batch, PlanTf, PlanTfConfig, PlannerError, Targets};
 use tch::nn::{self, OptimizerConfig};
 use tch::{Device, Kind, Tensor};
+
+mod common;
 
 const PAPER_PARAMETERS: i64 = 2_023_277;
 
@@ -27,17 +28,6 @@ fn serial() -> MutexGuard<'static, ()> {
     let guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     tch::set_num_threads(1);
     guard
-}
-
-/// The fixture directory, or `None` (with a skip message) when it is absent.
-fn fixtures(test: &str) -> Option<PathBuf> {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/plantf_conformance");
-    if dir.is_dir() {
-        Some(dir)
-    } else {
-        eprintln!("{test}: skipped, no fixture directory {}", dir.display());
-        None
-    }
 }
 
 fn f32s(t: &Tensor) -> Vec<f32> {
@@ -205,9 +195,7 @@ fn outputs(out: &model::ModelOutput) -> [&Tensor; 4] {
 
 #[test]
 fn golden_fixtures_match_within_1e4() {
-    let Some(dir) = fixtures("golden_fixtures_match_within_1e4") else {
-        return;
-    };
+    let dir = common::plantf_fixtures();
     let _g = serial();
     let report = conformance::check(&dir).expect("conformance check runs");
     println!("{report}");
@@ -303,7 +291,8 @@ fn paper_parameter_count_and_state_dict_names() {
     }
     assert!(!vars.contains_key("agent_predictor.0.bias"));
     // Names and shapes are exactly the fixture's state_dict.
-    if let Some(dir) = fixtures("paper_parameter_count_and_state_dict_names") {
+    {
+        let dir = common::plantf_fixtures();
         let file =
             conformance::read_tensors(&dir.join("plantf_seed1_weights.safetensors")).unwrap();
         assert_eq!(file.len(), vars.len());

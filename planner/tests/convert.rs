@@ -13,15 +13,11 @@ use tch::Tensor;
 
 mod common;
 
-use common::{python, repo};
+use common::{plantf_fixtures, python, repo};
 
 #[test]
 fn converted_lightning_checkpoint_reproduces_the_original_outputs() {
-    let fixtures = repo().join("../shared/plantf_conformance");
-    if !fixtures.is_dir() {
-        eprintln!("skipped: {} is absent", fixtures.display());
-        return;
-    }
+    let fixtures = plantf_fixtures();
     let dir = tempfile::tempdir().unwrap();
     let ckpt = dir.path().join("planTF.ckpt");
     let make_ckpt = format!(

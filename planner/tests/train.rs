@@ -11,6 +11,8 @@ use gapsim_planner::plantf::{plantf_planner, PlanTfNetwork};
 use gapsim_planner::train::{Dataset, TrainConfig, Trainer};
 use gapsim_planner::PlanTfConfig;
 use std::sync::Mutex;
+
+mod common;
 use tch::Device;
 
 /// Torch's global generator and thread count are shared: one test at a time.
@@ -121,12 +123,7 @@ fn a_checkpoint_plans_exactly_as_the_trainer_and_resume_equals_one_run() {
 fn resuming_a_weights_file_without_training_state_is_an_error() {
     let _guard = TORCH.lock().unwrap_or_else(|e| e.into_inner());
     let dir = tempfile::tempdir().unwrap();
-    let fixtures = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../shared/plantf_conformance/plantf_seed1_weights.safetensors");
-    if !fixtures.is_file() {
-        eprintln!("skipped: {} is absent", fixtures.display());
-        return;
-    }
+    let fixtures = common::plantf_fixtures().join("plantf_seed1_weights.safetensors");
     let file = WeightsFile::read(&fixtures).unwrap();
     let err = Trainer::resume(&file, Device::Cpu)
         .err()

@@ -5,9 +5,8 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
-pytest.importorskip("stable_baselines3")
+# a hard dependency (requirements-nodeps.txt): a broken install fails here, never skips
+import stable_baselines3  # noqa: F401
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "train_ppo.py"
 

@@ -2,6 +2,8 @@
 equivalent checks (spaces, shapes, dtypes, autoreset, reset_mask, episode statistics,
 determinism, zero-copy buffers, errors)."""
 
+import time
+
 import gapsim
 import gymnasium
 import numpy as np
@@ -44,6 +46,7 @@ def test_make_vec_and_spaces(suite):
 
 def test_next_step_autoreset_and_episode_statistics(suite):
     env = gapsim.TrackingVectorEnv(num_envs=N, suite=suite)
+    started = time.perf_counter()
     env.reset(seed=1)
     rng = np.random.default_rng(1)
     returns, lengths = np.zeros(N), np.zeros(N, dtype=int)
@@ -64,7 +67,10 @@ def test_next_step_autoreset_and_episode_statistics(suite):
             np.testing.assert_allclose(ep["r"][done], returns[done], rtol=1e-4)
             assert np.array_equal(ep["l"][done], lengths[done])
             assert np.all(ep["l"][~done] == 0) and np.all(ep["r"][~done] == 0)
-            assert np.all(ep["t"][done] >= 0)
+            # wall-clock seconds of each episode: positive (every episode took a step) and
+            # no longer than the test has run
+            elapsed = time.perf_counter() - started
+            assert np.all((ep["t"][done] > 0) & (ep["t"][done] <= elapsed + 1e-6)), ep["t"]
             assert set(ep["reason"][done]) <= {"deviation", "collision", "end_of_scenario",
                                                "off_road", "failure"}
             # NEXT_STEP: the final observation is the returned one

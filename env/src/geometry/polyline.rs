@@ -221,14 +221,37 @@ mod tests {
         assert!((l.heading_at(15.0) - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
     }
 
+    #[test]
+    fn resampling_a_straight_line_spaces_points_evenly() {
+        let l = Polyline::new(vec![[0.0, 0.0], [10.0, 0.0], [20.0, 0.0]]);
+        assert_eq!(
+            l.resample(5),
+            vec![
+                [0.0, 0.0],
+                [5.0, 0.0],
+                [10.0, 0.0],
+                [15.0, 0.0],
+                [20.0, 0.0]
+            ]
+        );
+    }
+
     proptest! {
         #[test]
         fn resampling_keeps_ends_and_spacing(pts in proptest::collection::vec((-50.0f64..50.0, -50.0f64..50.0), 2..10), n in 2usize..30) {
             let l = Polyline::new(pts.iter().map(|&(x, y)| [x, y]).collect());
             let r = Polyline::new(l.resample(n));
             prop_assert_eq!(r.len(), n);
-            let (a, b) = (l.points()[0], r.points()[0]);
-            prop_assert!((a[0] - b[0]).abs() < 1e-9 && (a[1] - b[1]).abs() < 1e-9);
+            let close = |a: Point, b: Point| (a[0] - b[0]).abs() < 1e-9 && (a[1] - b[1]).abs() < 1e-9;
+            // both ends kept
+            prop_assert!(close(l.points()[0], r.points()[0]));
+            prop_assert!(close(*l.points().last().unwrap(), *r.points().last().unwrap()));
+            // consecutive points one arc spacing apart along the original: no chord longer
+            let spacing = l.length() / (n - 1) as f64;
+            for w in r.points().windows(2) {
+                let chord = (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]);
+                prop_assert!(chord <= spacing + 1e-9, "chord {} > spacing {}", chord, spacing);
+            }
             prop_assert!(r.length() <= l.length() + 1e-9);
         }
 
