@@ -7,7 +7,8 @@ use gapsim::env::metrics::closed_loop_score;
 use gapsim::env::planner::{BatchPlanner, LogReplay, PlanError, Planner, PlannerInput};
 use gapsim::env::rl::{
     observation_size, AutoresetMode, DoneReason, EnvConfig, EnvPlanner, EpisodeOrder,
-    ObservationConfig, Perturbation, RlError, TerminationConfig, VecEnv, VectorEnv, REWARD_TERMS,
+    ObservationConfig, Perturbation, PlanNoise, RlError, TerminationConfig, VecEnv, VectorEnv,
+    REWARD_TERMS,
 };
 use gapsim::env::scenario::generate::generate;
 use gapsim::env::scenario::{Scenario, ScenarioType};
@@ -547,4 +548,83 @@ fn bad_reward_settings_name_their_field() {
         &|c| c.reward.termination = f64::INFINITY,
         "reward.termination",
     );
+}
+
+#[test]
+fn plan_noise_shifts_each_plan_afresh_and_stays_deterministic() {
+    // one env, the same actions: the noiseless and the noisy env drive the same ego, and
+    // the first plan sample (0.1 s ahead) differs by the lateral draw of each step's plan
+    let suite = scenarios(&[(ScenarioType::FollowingLaneWithLead, 5)]);
+    let config = |noise: Option<PlanNoise>| EnvConfig {
+        order: EpisodeOrder::Sequential,
+        termination: no_early_termination(),
+        plan_noise: noise,
+        ..EnvConfig::default()
+    };
+    let noise = PlanNoise {
+        lateral_m: 0.2,
+        heading_rad: 0.0,
+        speed_ratio: 0.0,
+    };
+    let mut clean = VecEnv::new(suite.clone(), EnvPlanner::log_replay(), 1, config(None)).unwrap();
+    let mut noisy = VecEnv::new(
+        suite.clone(),
+        EnvPlanner::log_replay(),
+        1,
+        config(Some(noise)),
+    )
+    .unwrap();
+    let (a, b) = (
+        clean.reset(1).unwrap().obs.to_vec(),
+        noisy.reset(1).unwrap().obs.to_vec(),
+    );
+    let mut lateral = vec![b[1] - a[1]];
+    let mut longitudinal = vec![b[0] - a[0]];
+    for _ in 0..100 {
+        let a = clean.step(&[0.1, 0.0]).unwrap().obs.to_vec();
+        let b = noisy.step(&[0.1, 0.0]).unwrap().obs.to_vec();
+        assert_eq!(clean.episode(0).ego(), noisy.episode(0).ego());
+        lateral.push(b[1] - a[1]);
+        longitudinal.push(b[0] - a[0]);
+    }
+    let rms = |v: &[f32]| (v.iter().map(|x| x * x).sum::<f32>() / v.len() as f32).sqrt();
+    // 101 draws of a 0.2 m normal (clipped at 3 sigma: 0.197 m), each plan its own
+    assert!((0.15..0.25).contains(&rms(&lateral)), "{}", rms(&lateral));
+    assert!(
+        lateral.windows(2).all(|w| w[0] != w[1]),
+        "a fresh draw per plan"
+    );
+    assert!(rms(&longitudinal) < 0.02, "{}", rms(&longitudinal));
+
+    // with the busy config's random starts and perturbations: the same on 1 and 2 threads
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let mut config = busy_config(AutoresetMode::SameStep);
+            config.plan_noise = Some(PlanNoise::default());
+            let mut env = VecEnv::new(small_suite(), EnvPlanner::log_replay(), 32, config).unwrap();
+            rollout(&mut env, 5, 80)
+        })
+    };
+    assert_eq!(run(1), run(2));
+
+    let mut bad = config(Some(PlanNoise {
+        speed_ratio: 0.3,
+        ..noise
+    }));
+    let err = VecEnv::new(suite.clone(), EnvPlanner::log_replay(), 1, bad.clone())
+        .err()
+        .expect("refused");
+    assert!(err.to_string().contains("plan_noise.speed_ratio"), "{err}");
+    bad.plan_noise = Some(PlanNoise {
+        lateral_m: -0.1,
+        ..noise
+    });
+    let err = VecEnv::new(suite, EnvPlanner::log_replay(), 1, bad)
+        .err()
+        .expect("refused");
+    assert!(err.to_string().contains("plan_noise.lateral_m"), "{err}");
 }

@@ -10,7 +10,7 @@ use gapsim_env::planner::{BatchPlanner, IdmPlanner, LogReplay, PdmClosed, Planne
 use gapsim_env::rl::EnvPlanner;
 use gapsim_env::scenario::generate::{generate_suite, suite_size};
 use gapsim_env::scenario::{load_scenario, load_suite, save_suite, Scenario};
-use gapsim_env::sim::{run_batch, run_batch_lockstep, SimMode, SimulationHistory};
+use gapsim_env::sim::{run_batch, run_batch_lockstep, PlanConsistency, SimMode, SimulationHistory};
 use gapsim_env::tracker::{Controller, ControllerKind, TwoStageController};
 use gapsim_planner::checkpoint::WeightsFile;
 use gapsim_planner::neural::{NeuralPlanner, MAX_REPLAN_INTERVAL};
@@ -21,7 +21,7 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 /// Arguments of `gapsim simulate`.
@@ -308,6 +308,8 @@ pub struct SuiteRun {
     pub final_score: f64,
     /// Wall time [s].
     pub wall_s: f64,
+    /// How much consecutive plans disagreed, over the scenarios that ran.
+    pub plan_consistency: PlanConsistency,
 }
 
 impl SuiteRun {
@@ -357,7 +359,24 @@ pub fn run_suite(
             .build(model)
             .expect("the tracker was built once above from the same checkpoint bytes")
     };
-    let evaluate = |s: &Scenario, h: &SimulationHistory| gapsim_env::sim::score(mode, s, h);
+    // per scenario, merged in suite order below (the same sums on any thread count)
+    let consistency: Mutex<Vec<(usize, PlanConsistency)>> = Mutex::new(Vec::new());
+    // the runners lend the suite's own scenarios: their addresses name them
+    let index_of: std::collections::HashMap<usize, usize> = scenarios
+        .iter()
+        .enumerate()
+        .map(|(i, s)| (std::ptr::from_ref(s) as usize, i))
+        .collect();
+    let evaluate = |s: &Scenario, h: &SimulationHistory| {
+        if let Some(&i) = index_of.get(&(std::ptr::from_ref(s) as usize)) {
+            let c = PlanConsistency::of_run(h);
+            consistency
+                .lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .push((i, c));
+        }
+        gapsim_env::sim::score(mode, s, h)
+    };
     let progress = |done: usize, _: usize| bar.set_position(done as u64);
     let results = match planner.batch_planner()? {
         Some(mut batched) => run_batch_lockstep(
@@ -409,10 +428,17 @@ pub fn run_suite(
     // nuPlan's summary: a failed scenario scores 0.
     let final_score =
         100.0 * rows.iter().map(|r| r.score.unwrap_or(0.0)).sum::<f64>() / rows.len().max(1) as f64;
+    let mut per_scenario = consistency.into_inner().unwrap_or_else(|e| e.into_inner());
+    per_scenario.sort_by_key(|(i, _)| *i);
+    let mut plan_consistency = PlanConsistency::default();
+    for (_, c) in &per_scenario {
+        plan_consistency.merge(c);
+    }
     Ok(SuiteRun {
         rows,
         final_score,
         wall_s,
+        plan_consistency,
     })
 }
 
@@ -533,6 +559,16 @@ pub fn simulate(args: SimulateArgs) -> Result<ExitCode> {
             println!("  {name:<40} {mean:.4}");
         }
     }
+    let consistency = run.plan_consistency.report();
+    if !consistency.is_empty() {
+        println!("consecutive plans' disagreement (RMS, in the older plan's frame):");
+        for d in &consistency {
+            println!(
+                "  {:>4.1} s ahead: longitudinal {:.3} m, lateral {:.3} m, heading {:.4} rad ({} pairs)",
+                d.lookahead_s, d.longitudinal_m, d.lateral_m, d.heading_rad, d.pairs
+            );
+        }
+    }
     if failed > 0 {
         println!("{failed} scenarios failed (scored 0); see the error column of scenarios.csv");
         for r in rows.iter().filter(|r| r.error.is_some()).take(3) {
@@ -589,6 +625,7 @@ pub fn simulate(args: SimulateArgs) -> Result<ExitCode> {
                 "mode": mode.name(),
             },
             "wall_time_s": wall,
+            "plan_consistency": consistency,
         });
         gapsim_env::scenario::write_atomic_bytes(
             &dir.join("summary.json"),

@@ -179,6 +179,33 @@ impl Default for Perturbation {
     }
 }
 
+/// Random errors of every plan the env's tracker sees, drawn afresh for each plan (normal,
+/// zero mean): behind log replay they imitate a learned planner's plan-to-plan disagreement
+/// (`gapsim simulate` reports it). A plan's future poses are turned by the heading error
+/// about its pose at the current time, their distances from it scaled by one plus the speed
+/// error, and shifted sideways; the pose at the current time stays. Each error is clipped
+/// to three standard deviations. The reward's tracking targets are the perturbed plans.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PlanNoise {
+    /// Standard deviation of the sideways shift [m].
+    pub lateral_m: f64,
+    /// Standard deviation of the rotation [rad].
+    pub heading_rad: f64,
+    /// Standard deviation of the relative distance (speed) error.
+    pub speed_ratio: f64,
+}
+
+impl Default for PlanNoise {
+    fn default() -> Self {
+        Self {
+            lateral_m: 0.1,
+            heading_rad: 0.02,
+            speed_ratio: 0.02,
+        }
+    }
+}
+
 /// The whole configuration of a [`VecEnv`](super::VecEnv).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -205,6 +232,8 @@ pub struct EnvConfig {
     pub random_start: bool,
     /// Start-state perturbation (none by default).
     pub perturbation: Option<Perturbation>,
+    /// Plan errors (none by default).
+    pub plan_noise: Option<PlanNoise>,
     /// Compute nuPlan's closed-loop score of full episodes (records the run; allocates).
     pub episode_metrics: bool,
 }
@@ -223,6 +252,7 @@ impl Default for EnvConfig {
             order: EpisodeOrder::Random,
             random_start: false,
             perturbation: None,
+            plan_noise: None,
             episode_metrics: false,
         }
     }
@@ -325,6 +355,20 @@ impl EnvConfig {
             non_negative("perturbation.lateral_m", p.lateral_m)?;
             non_negative("perturbation.heading_rad", p.heading_rad)?;
             non_negative("perturbation.speed_mps", p.speed_mps)?;
+        }
+        if let Some(n) = &self.plan_noise {
+            non_negative("plan_noise.lateral_m", n.lateral_m)?;
+            non_negative("plan_noise.heading_rad", n.heading_rad)?;
+            non_negative("plan_noise.speed_ratio", n.speed_ratio)?;
+            if n.speed_ratio > 0.25 {
+                return Err(bad(
+                    "plan_noise.speed_ratio",
+                    format!(
+                        "at most 0.25 (clipped at three standard deviations, a plan keeps moving forward), got {}",
+                        n.speed_ratio
+                    ),
+                ));
+            }
         }
         Ok(())
     }

@@ -17,8 +17,8 @@ mod reward;
 mod vec_env;
 
 pub use config::{
-    ActionConfig, EnvConfig, EpisodeOrder, ObservationConfig, Perturbation, RewardWeights,
-    TerminationConfig,
+    ActionConfig, EnvConfig, EpisodeOrder, ObservationConfig, Perturbation, PlanNoise,
+    RewardWeights, TerminationConfig,
 };
 pub use observation::{
     observation_layout, observation_size, tracking_observation, OBSERVATION_VERSION,

@@ -13,7 +13,7 @@ use crate::geometry::{wrap_angle, OrientedBox, Pose};
 use crate::metrics::closed_loop_score;
 use crate::planner::{BatchPlanner, LogReplay, Planner, PlannerInput};
 use crate::scenario::{AgentKind, Scenario};
-use crate::sim::{Episode, SharedLog, SimMode};
+use crate::sim::{Episode, SharedLog, SimError, SimMode};
 use crate::state::{us_to_s, EgoState};
 use crate::trajectory::Trajectory;
 use crate::vehicle::VehicleParameters;
@@ -158,6 +158,8 @@ struct Slot {
     /// The last plans' predictions (used when `reward.tracking_horizon` > 1).
     plans: Box<PlanMemory>,
     planner: Option<Box<dyn Planner>>,
+    /// A plan's states while plan noise perturbs them.
+    scratch: Vec<EgoState>,
     actuator: Actuator,
     rng: ChaCha8Rng,
     scenario: usize,
@@ -201,6 +203,7 @@ impl Slot {
             episode: Episode::with_capacity(agents, lights, PLAN_STATES),
             plans: Box::new(PlanMemory::new()),
             planner: None,
+            scratch: Vec::with_capacity(PLAN_STATES),
             actuator: Actuator::new(config.actuator).map_err(|e| RlError::Config {
                 field: "actuator",
                 problem: e.to_string(),
@@ -303,6 +306,7 @@ impl Slot {
                 self.episode
                     .plan_windowed(scenario, planner.as_mut())
                     .map_err(|e| e.to_string())?;
+                self.add_plan_noise(sh).map_err(|e| e.to_string())?;
                 self.awaiting_plan = false;
             }
             None => self.awaiting_plan = true,
@@ -347,7 +351,11 @@ impl Slot {
         if done.is_none() {
             if let Some(planner) = self.planner.as_mut() {
                 let scenario = &sh.scenarios[self.scenario];
-                if let Err(e) = self.episode.plan_windowed(scenario, planner.as_mut()) {
+                let planned = self
+                    .episode
+                    .plan_windowed(scenario, planner.as_mut())
+                    .and_then(|()| self.add_plan_noise(sh));
+                if let Err(e) = planned {
                     done = Some((DoneReason::Failure, Some(e.to_string())));
                 }
             } else {
@@ -471,6 +479,25 @@ impl Slot {
         done
     }
 
+    /// Perturbs the plan just accepted by the configured plan noise (a no-op without).
+    fn add_plan_noise(&mut self, sh: &Shared) -> Result<(), SimError> {
+        let Some(noise) = sh.config.plan_noise else {
+            return Ok(());
+        };
+        let scenario = &sh.scenarios[self.scenario];
+        let now = self.episode.now_us(scenario);
+        let rng = &mut self.rng;
+        let errors = PlanErrors {
+            lateral: clipped_normal(rng, noise.lateral_m),
+            heading: clipped_normal(rng, noise.heading_rad),
+            speed: clipped_normal(rng, noise.speed_ratio),
+        };
+        self.episode
+            .perturb_plan(scenario, &mut self.scratch, |states| {
+                errors.apply(states, now)
+            })
+    }
+
     fn observe(&self, sh: &Shared, out: &mut [f32]) {
         let scenario = self.scenario_of(sh);
         let input = ObservationInput {
@@ -484,6 +511,51 @@ impl Slot {
         let offsets = sh.plan_offsets_us.iter().copied();
         write_observation(&sh.config.observation, &input, offsets, out);
     }
+}
+
+/// One plan's draw of [`PlanNoise`](super::PlanNoise).
+#[derive(Debug, Clone, Copy)]
+struct PlanErrors {
+    /// Sideways shift [m].
+    lateral: f64,
+    /// Rotation [rad].
+    heading: f64,
+    /// Relative distance error.
+    speed: f64,
+}
+
+impl PlanErrors {
+    /// Moves the states after `now`: turned by `heading` about the plan's pose at `now` (its
+    /// last state at or before `now`), their distances from it scaled by `1 + speed`
+    /// (speeds and accelerations too), and shifted `lateral` to the left of it.
+    fn apply(&self, states: &mut [EgoState], now: i64) {
+        let pivot_at = states.iter().rposition(|s| s.time_us <= now).unwrap_or(0);
+        let pivot = states[pivot_at];
+        let (s0, c0) = pivot.heading.sin_cos();
+        let (sr, cr) = self.heading.sin_cos();
+        let scale = 1.0 + self.speed;
+        for s in states.iter_mut().filter(|s| s.time_us > pivot.time_us) {
+            let (dx, dy) = (s.x - pivot.x, s.y - pivot.y);
+            s.x = pivot.x + scale * (cr * dx - sr * dy) - s0 * self.lateral;
+            s.y = pivot.y + scale * (sr * dx + cr * dy) + c0 * self.lateral;
+            s.heading = wrap_angle(s.heading + self.heading);
+            s.vx *= scale;
+            s.vy *= scale;
+            s.ax *= scale;
+            s.ay *= scale;
+        }
+    }
+}
+
+/// A normal draw of standard deviation `sigma` (Box-Muller), clipped to three of them.
+fn clipped_normal(rng: &mut ChaCha8Rng, sigma: f64) -> f64 {
+    if sigma <= 0.0 {
+        return 0.0;
+    }
+    let u1: f64 = 1.0 - rng.random::<f64>(); // (0, 1]
+    let u2: f64 = rng.random::<f64>();
+    let z = (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
+    sigma * z.clamp(-3.0, 3.0)
 }
 
 /// Whether the ego (at `state`) touches an agent of `episode` in one of nuPlan's at-fault
@@ -886,6 +958,7 @@ fn plan_batch(
         let scenario = &sh.scenarios[slot.scenario];
         slot.episode
             .accept_plan(scenario)
+            .and_then(|()| slot.add_plan_noise(sh))
             .map_err(|e| RlError::Planner {
                 reason: format!("env {i}: {e}"),
             })?;
@@ -963,6 +1036,52 @@ impl VectorEnv for VecEnv {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn plan_errors_turn_scale_and_shift_the_future_about_the_current_pose() {
+        // a plan along +x at 10 m/s from x = 5, made at t = 0.1 s, with one past state
+        let mut states: Vec<EgoState> = (0..=4)
+            .map(|i| EgoState {
+                time_us: i * 100_000,
+                x: 4.0 + i as f64,
+                vx: 10.0,
+                ax: 1.0,
+                ..EgoState::default()
+            })
+            .collect();
+        let before = states.clone();
+        let errors = PlanErrors {
+            lateral: 0.3,
+            heading: std::f64::consts::FRAC_PI_2,
+            speed: 0.5,
+        };
+        errors.apply(&mut states, 100_000);
+        // the past and the current pose stay
+        assert_eq!(&states[..2], &before[..2]);
+        // 1 and 2 m ahead: turned a quarter left (to +y), 1.5 and 3 m away, then 0.3 m to
+        // the pivot's left (+y as well)
+        for (k, ahead) in [(2, 1.0), (3, 2.0), (4, 3.0)] {
+            let s = &states[k];
+            assert!((s.x - 5.0).abs() < 1e-12, "{s:?}");
+            assert!((s.y - (1.5 * ahead + 0.3)).abs() < 1e-12, "{s:?}");
+            assert!((s.heading - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+            assert_eq!((s.vx, s.ax, s.time_us), (15.0, 1.5, before[k].time_us));
+        }
+    }
+
+    #[test]
+    fn clipped_normal_draws_have_the_asked_spread() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let draws: Vec<f64> = (0..20_000).map(|_| clipped_normal(&mut rng, 0.2)).collect();
+        let mean = draws.iter().sum::<f64>() / draws.len() as f64;
+        let std =
+            (draws.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / draws.len() as f64).sqrt();
+        // a normal clipped at 3 sigma keeps 98.7 % of its standard deviation
+        assert!(mean.abs() < 0.006, "{mean}");
+        assert!((std - 0.2 * 0.9866).abs() < 0.004, "{std}");
+        assert!(draws.iter().all(|d| d.abs() <= 0.6 + 1e-12));
+        assert_eq!(clipped_normal(&mut rng, 0.0), 0.0);
+    }
 
     #[test]
     fn plan_memory_reads_what_each_plan_predicted_for_the_step() {

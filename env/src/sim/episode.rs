@@ -363,6 +363,33 @@ impl Episode {
         self.plan(scenario, planner)
     }
 
+    /// Replaces the accepted plan by `perturb`ed copies of its states (the same times), in
+    /// the episode's own trajectory buffer (`scratch` holds the copy; no allocation once
+    /// both are large enough). For the RL environment's plan noise.
+    pub(crate) fn perturb_plan(
+        &mut self,
+        scenario: &Scenario,
+        scratch: &mut Vec<EgoState>,
+        perturb: impl FnOnce(&mut [EgoState]),
+    ) -> Result<(), SimError> {
+        scratch.clear();
+        if self.windowed {
+            scratch.extend_from_slice(&scenario.ego[self.window.range()]);
+        } else {
+            scratch.extend_from_slice(self.trajectory.states());
+        }
+        perturb(scratch);
+        self.windowed = false;
+        self.materialized.take();
+        self.trajectory
+            .assign(scratch)
+            .map_err(|e| SimError::Control {
+                iteration: self.k,
+                time_s: self.time_s(scenario),
+                source: e.into(),
+            })
+    }
+
     /// Checks the trajectory written through [`Episode::planner_io`] (it must cover the
     /// current and the next iteration's times) and records it.
     pub fn accept_plan(&mut self, scenario: &Scenario) -> Result<(), SimError> {

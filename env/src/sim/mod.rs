@@ -7,11 +7,13 @@
 
 mod episode;
 mod history;
+mod plan_consistency;
 mod runner;
 mod shared_log;
 
 pub use episode::Episode;
 pub use history::{AgentInfo, SimulationHistory};
+pub use plan_consistency::{Disagreement, PlanConsistency, LOOKAHEADS_S};
 pub use runner::{run_batch, run_batch_lockstep};
 pub(crate) use shared_log::SharedLog;
 
