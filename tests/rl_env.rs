@@ -628,3 +628,52 @@ fn plan_noise_shifts_each_plan_afresh_and_stays_deterministic() {
         .expect("refused");
     assert!(err.to_string().contains("plan_noise.lateral_m"), "{err}");
 }
+
+#[test]
+fn the_previous_plan_block_repeats_the_plan_before() {
+    let plain = ObservationConfig::default();
+    let with_previous = ObservationConfig {
+        previous_plan: true,
+        ..ObservationConfig::default()
+    };
+    let block = 5 * plain.plan_times_s.len();
+    assert_eq!(
+        observation_size(&with_previous),
+        observation_size(&plain) + block
+    );
+    // earlier checkpoints' layout names do not change
+    assert!(!gapsim::env::rl::observation_layout(&plain).contains("previous_plan"));
+    assert!(gapsim::env::rl::observation_layout(&with_previous).contains("\"previous_plan\":true"));
+
+    // with lateral plan noise, step k's previous block is step k-1's current block seen
+    // from the new ego: it matches the plan the env showed one step earlier
+    let suite = scenarios(&[(ScenarioType::FollowingLaneWithLead, 5)]);
+    let config = EnvConfig {
+        order: EpisodeOrder::Sequential,
+        termination: no_early_termination(),
+        observation: with_previous,
+        plan_noise: Some(PlanNoise {
+            lateral_m: 0.3,
+            heading_rad: 0.0,
+            speed_ratio: 0.0,
+        }),
+        ..EnvConfig::default()
+    };
+    let mut env = VecEnv::new(suite, EnvPlanner::log_replay(), 1, config).unwrap();
+    let first = env.reset(2).unwrap().obs.to_vec();
+    assert_eq!(first[..block], first[block..2 * block]);
+    let mut prev_lateral = first[1 + 5]; // 0.2 s ahead of the reset plan
+    for _ in 0..40 {
+        let obs = env.step(&[0.0, 0.0]).unwrap().obs.to_vec();
+        // the previous plan's 0.1 s sample is its 0.2 s sample of one step earlier; the ego
+        // moved on along the log (zero actions from the logged start: about the same
+        // heading), so the lateral offsets agree to a few centimetres
+        assert!(
+            (obs[block + 1] - prev_lateral).abs() < 0.05,
+            "{} vs {}",
+            obs[block + 1],
+            prev_lateral
+        );
+        prev_lateral = obs[1 + 5];
+    }
+}

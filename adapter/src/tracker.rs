@@ -100,6 +100,7 @@ impl AdapterCheckpoint {
             env: self.env.clone(),
             action: [0.0; 2],
             prev: [0.0; 2],
+            plans: PlanPair::default(),
         })
     }
 }
@@ -111,6 +112,42 @@ pub struct RlAdapter {
     obs: Vec<f32>,
     action: [f32; 2],
     prev: [f64; 2],
+    /// The last plan seen (its revision), and the one before it, for a layout with
+    /// `previous_plan`.
+    plans: PlanPair,
+}
+
+/// The last two distinct plans a tracker was given (told apart by their revision).
+#[derive(Debug, Default)]
+struct PlanPair {
+    last: Trajectory,
+    last_revision: Option<u64>,
+    previous: Trajectory,
+    has_previous: bool,
+}
+
+impl PlanPair {
+    /// Takes `plan` as the newest; returns the plan before it, if any.
+    fn see(&mut self, plan: &Trajectory) -> Option<&Trajectory> {
+        if self.last_revision != Some(plan.revision()) {
+            if self.last_revision.is_some() {
+                std::mem::swap(&mut self.previous, &mut self.last);
+                self.has_previous = true;
+            }
+            if self.last.assign(plan.states()).is_err() {
+                // not a valid trajectory (the tracker then fails on it): no plan held
+                self.clear();
+                return None;
+            }
+            self.last_revision = Some(plan.revision());
+        }
+        self.has_previous.then_some(&self.previous)
+    }
+
+    fn clear(&mut self) {
+        self.last_revision = None;
+        self.has_previous = false;
+    }
 }
 
 impl RlAdapter {
@@ -125,6 +162,7 @@ impl RlAdapter {
 impl Tracker for RlAdapter {
     fn reset(&mut self) {
         self.prev = [0.0; 2];
+        self.plans.clear();
     }
 
     fn track(
@@ -134,10 +172,16 @@ impl Tracker for RlAdapter {
         state: &EgoState,
         trajectory: &Trajectory,
     ) -> Result<Command, TrackError> {
+        let previous = if self.env.observation.previous_plan {
+            self.plans.see(trajectory)
+        } else {
+            None
+        };
         tracking_observation(
             &self.env.observation,
             state,
             trajectory,
+            previous,
             current_us,
             self.prev,
             &mut self.obs,

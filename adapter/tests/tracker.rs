@@ -5,7 +5,7 @@
 use gapsim_adapter::tracker::ENV_CONFIG_KEY;
 use gapsim_adapter::{AdapterCheckpoint, AdapterError, PpoConfig, Trainer};
 use gapsim_env::dynamics::KinematicBicycle;
-use gapsim_env::planner::LogReplay;
+use gapsim_env::planner::{LogReplay, PlanError, Planner, PlannerInput};
 use gapsim_env::rl::{
     observation_layout, observation_size, AutoresetMode, EnvConfig, EnvPlanner, EpisodeOrder,
     ObservationConfig, Perturbation, TerminationConfig, VecEnv, VectorEnv,
@@ -15,6 +15,7 @@ use gapsim_env::scenario::{Scenario, ScenarioType};
 use gapsim_env::sim::{simulate, SimMode};
 use gapsim_env::state::EgoState;
 use gapsim_env::tracker::TwoStageController;
+use gapsim_env::trajectory::Trajectory;
 use std::path::Path;
 use std::sync::Arc;
 
@@ -63,11 +64,50 @@ fn training_config() -> EnvConfig {
     }
 }
 
+/// Log replay shifted sideways by 0, 0.1 or 0.2 m by iteration: consecutive plans differ,
+/// as a learned planner's do.
+struct WobblyReplay;
+
+impl Planner for WobblyReplay {
+    fn name(&self) -> &str {
+        "wobbly-log-replay"
+    }
+
+    fn plan(&mut self, input: &PlannerInput, out: &mut Trajectory) -> Result<(), PlanError> {
+        LogReplay.plan(input, out)?;
+        let shift = 0.1 * (input.iteration % 3) as f64;
+        let states: Vec<EgoState> = out
+            .states()
+            .iter()
+            .map(|s| EgoState {
+                y: s.y + shift,
+                ..*s
+            })
+            .collect();
+        out.assign(&states).map_err(|source| PlanError::Trajectory {
+            planner: self.name().to_owned(),
+            source,
+        })
+    }
+}
+
 #[test]
 fn the_adapter_in_simulate_drives_as_the_policy_in_the_env() {
+    the_adapter_drives_as_in_the_env(training_config(), false);
+}
+
+#[test]
+fn an_adapter_that_sees_the_previous_plan_drives_as_in_the_env() {
+    let mut config = training_config();
+    config.observation.previous_plan = true;
+    the_adapter_drives_as_in_the_env(config, true);
+}
+
+/// Trains on one scenario under `config`, then drives it with the policy in the env and
+/// with the checkpoint in `simulate` (behind log replay, or the wobbly one): the same egos.
+fn the_adapter_drives_as_in_the_env(config: EnvConfig, wobbly: bool) {
     let scenarios: Arc<[Scenario]> =
         vec![generate(ScenarioType::StartingLeftTurn, 5).unwrap()].into();
-    let config = training_config();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("adapter.safetensors");
     let trainer = trained(
@@ -90,8 +130,32 @@ fn the_adapter_in_simulate_drives_as_the_policy_in_the_env() {
         },
         ..config.clone()
     };
-    let mut env = VecEnv::new(scenarios.clone(), EnvPlanner::log_replay(), 1, eval).unwrap();
+    let planner = if wobbly {
+        EnvPlanner::PerEpisode(Arc::new(|_: &Scenario| {
+            Box::new(WobblyReplay) as Box<dyn Planner>
+        }))
+    } else {
+        EnvPlanner::log_replay()
+    };
+    let mut env = VecEnv::new(scenarios.clone(), planner, 1, eval).unwrap();
     let mut obs = env.reset(0).unwrap().obs.to_vec();
+    if wobbly {
+        // the previous plan's block differs from the current one's from the second step on
+        let block = 5 * config.observation.plan_times_s.len();
+        let v = env.step(&[0.0, 0.0]).unwrap().obs.to_vec();
+        assert!(
+            (v[1] - v[block + 1]).abs() > 0.05,
+            "{} {}",
+            v[1],
+            v[block + 1]
+        );
+        obs = env.reset(0).unwrap().obs.to_vec();
+        assert_eq!(
+            obs[..block],
+            obs[block..2 * block],
+            "first step: the current plan twice"
+        );
+    }
     let mut env_egos: Vec<EgoState> = vec![*env.episode(0).ego()];
     let mut action = [0.0f32; 2];
     loop {
@@ -109,9 +173,14 @@ fn the_adapter_in_simulate_drives_as_the_policy_in_the_env() {
     let checkpoint = AdapterCheckpoint::load(&path).unwrap();
     let mut controller =
         TwoStageController::new(checkpoint.tracker().unwrap(), KinematicBicycle::default());
+    let mut planner: Box<dyn Planner> = if wobbly {
+        Box::new(WobblyReplay)
+    } else {
+        Box::new(LogReplay)
+    };
     let h = simulate(
         &scenarios[0],
-        &mut LogReplay,
+        planner.as_mut(),
         &mut controller,
         SimMode::ClosedLoopNonReactive,
     )

@@ -43,6 +43,11 @@ pub struct ObservationConfig {
     pub lane_points: usize,
     /// Spacing of the lane points [m].
     pub lane_spacing_m: f64,
+    /// Also sample the previous plan at the same times (the current plan's values until an
+    /// episode has one). Left out of the layout's name when off, so that the layouts of
+    /// earlier checkpoints stay valid.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub previous_plan: bool,
 }
 
 impl Default for ObservationConfig {
@@ -55,6 +60,7 @@ impl Default for ObservationConfig {
             agent_radius_m: 50.0,
             lane_points: 0,
             lane_spacing_m: 2.0,
+            previous_plan: false,
         }
     }
 }

@@ -5,6 +5,8 @@
 //! Row layout (f32), in this order:
 //! - for each time `t` of `plan_times_s`: the plan at `now + t` (clamped to the plan's end):
 //!   `x, y` (ego frame) [m], `cos, sin` of the heading relative to the ego, speed [m/s];
+//! - with `previous_plan`: the same samples of the previous plan (of the current plan at an
+//!   episode's first step);
 //! - the ego: longitudinal speed [m/s], acceleration [m/s^2], steering angle [rad], yaw
 //!   rate [rad/s];
 //! - the previous action (normalised, 0 at an episode's start);
@@ -32,7 +34,8 @@ const MAX_AGENTS: usize = 64;
 
 /// Length of an observation row under `config`.
 pub fn observation_size(config: &ObservationConfig) -> usize {
-    config.plan_times_s.len() * PLAN_FEATURES
+    let plans = if config.previous_plan { 2 } else { 1 };
+    plans * config.plan_times_s.len() * PLAN_FEATURES
         + EGO_FEATURES
         + ACTION_FEATURES
         + config.agents * AGENT_FEATURES
@@ -51,11 +54,15 @@ pub fn observation_layout(config: &ObservationConfig) -> String {
 
 /// The observation of a tracker that sees only the ego state and the plan (what the
 /// `Tracker` interface gives): the layout must have no agents and no lane points.
-/// `prev_action` is the previous normalised action (0 at an episode's start).
+/// `prev_action` is the previous normalised action (0 at an episode's start); `previous`
+/// the previous plan (read only by a layout with `previous_plan`; `None` at an episode's
+/// first step).
+#[allow(clippy::too_many_arguments)]
 pub fn tracking_observation(
     config: &ObservationConfig,
     ego: &EgoState,
     plan: &Trajectory,
+    previous: Option<&Trajectory>,
     now_us: i64,
     prev_action: [f64; 2],
     out: &mut [f32],
@@ -84,6 +91,7 @@ pub fn tracking_observation(
         ego,
         agents: &[],
         plan: PlanView::Trajectory(plan),
+        previous_plan: previous.map(PlanView::Trajectory),
         now_us,
         prev_action,
     };
@@ -92,7 +100,9 @@ pub fn tracking_observation(
 }
 
 /// The plan times of `config` as offsets from now [us], as the observation rounds them.
-pub(crate) fn plan_offsets_us(config: &ObservationConfig) -> impl Iterator<Item = i64> + '_ {
+pub(crate) fn plan_offsets_us(
+    config: &ObservationConfig,
+) -> impl Iterator<Item = i64> + Clone + '_ {
     config
         .plan_times_s
         .iter()
@@ -106,6 +116,8 @@ pub(crate) struct ObservationInput<'a> {
     pub ego: &'a EgoState,
     pub agents: &'a [crate::scenario::AgentState],
     pub plan: PlanView<'a>,
+    /// The previous plan, if the episode has one.
+    pub previous_plan: Option<PlanView<'a>>,
     pub now_us: i64,
     pub prev_action: [f64; 2],
 }
@@ -115,21 +127,51 @@ pub(crate) struct ObservationInput<'a> {
 pub(crate) fn write_observation(
     config: &ObservationConfig,
     input: &ObservationInput,
-    plan_offsets_us: impl Iterator<Item = i64>,
+    plan_offsets_us: impl Iterator<Item = i64> + Clone,
     out: &mut [f32],
 ) {
     debug_assert_eq!(out.len(), observation_size(config));
     let ego = input.ego;
     let frame = ego.rear_axle();
     let mut w = Writer { out, at: 0 };
-    let (start, end) = (input.plan.start_us(), input.plan.end_us());
+    write_plan(
+        ego,
+        &input.plan,
+        input.now_us,
+        plan_offsets_us.clone(),
+        &mut w,
+    );
+    if config.previous_plan {
+        let previous = input.previous_plan.as_ref().unwrap_or(&input.plan);
+        write_plan(ego, previous, input.now_us, plan_offsets_us, &mut w);
+    }
+    w.push(&[ego.vx, ego.ax, ego.steering_angle, ego.yaw_rate]);
+    w.push(&input.prev_action);
+    if config.agents > 0 {
+        write_agents(config, input, &frame, &mut w);
+    }
+    if let Some(scenario) = input.scenario.filter(|_| config.lane_points > 0) {
+        write_lane(config, scenario, &frame, &mut w);
+    }
+    debug_assert_eq!(w.at, w.out.len());
+}
+
+/// Writes `plan`'s samples at `now + offset` (clamped to the plan) in `ego`'s frame.
+fn write_plan(
+    ego: &EgoState,
+    plan: &PlanView,
+    now_us: i64,
+    plan_offsets_us: impl Iterator<Item = i64>,
+    w: &mut Writer,
+) {
+    let (start, end) = (plan.start_us(), plan.end_us());
     let (sin, cos) = ego.heading.sin_cos();
-    let mut sampler = input.plan.sampler();
+    let mut sampler = plan.sampler();
     let mut last = i64::MIN;
     for offset in plan_offsets_us {
-        let time = (input.now_us + offset).clamp(start, end);
+        let time = (now_us + offset).clamp(start, end);
         if time < last {
-            sampler = input.plan.sampler();
+            sampler = plan.sampler();
         }
         last = time;
         match sampler.pose_and_speed(time) {
@@ -148,15 +190,6 @@ pub(crate) fn write_observation(
             Err(_) => w.push(&[0.0; PLAN_FEATURES]),
         }
     }
-    w.push(&[ego.vx, ego.ax, ego.steering_angle, ego.yaw_rate]);
-    w.push(&input.prev_action);
-    if config.agents > 0 {
-        write_agents(config, input, &frame, &mut w);
-    }
-    if let Some(scenario) = input.scenario.filter(|_| config.lane_points > 0) {
-        write_lane(config, scenario, &frame, &mut w);
-    }
-    debug_assert_eq!(w.at, w.out.len());
 }
 
 struct Writer<'a> {

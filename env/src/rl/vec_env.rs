@@ -15,7 +15,7 @@ use crate::planner::{BatchPlanner, LogReplay, Planner, PlannerInput};
 use crate::scenario::{AgentKind, Scenario};
 use crate::sim::{Episode, SharedLog, SimError, SimMode};
 use crate::state::{us_to_s, EgoState};
-use crate::trajectory::Trajectory;
+use crate::trajectory::{PlanView, Trajectory};
 use crate::vehicle::VehicleParameters;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -160,6 +160,10 @@ struct Slot {
     planner: Option<Box<dyn Planner>>,
     /// A plan's states while plan noise perturbs them.
     scratch: Vec<EgoState>,
+    /// The plan before the current one (kept when the observation has `previous_plan`).
+    previous: Trajectory,
+    /// Whether `previous` holds this episode's previous plan.
+    has_previous: bool,
     actuator: Actuator,
     rng: ChaCha8Rng,
     scenario: usize,
@@ -204,6 +208,12 @@ impl Slot {
             plans: Box::new(PlanMemory::new()),
             planner: None,
             scratch: Vec::with_capacity(PLAN_STATES),
+            previous: {
+                let mut t = Trajectory::default();
+                t.reserve(PLAN_STATES);
+                t
+            },
+            has_previous: false,
             actuator: Actuator::new(config.actuator).map_err(|e| RlError::Config {
                 field: "actuator",
                 problem: e.to_string(),
@@ -250,6 +260,7 @@ impl Slot {
                     self.length = 0;
                     self.term_sums = [0.0; REWARD_TERMS];
                     self.plans.clear();
+                    self.has_previous = false;
                     self.needs_reset = false;
                     return Ok(());
                 }
@@ -349,6 +360,13 @@ impl Slot {
         }
         let mut done = self.act(sh, command, u, &mut *out.reward, &mut *out.terms);
         if done.is_none() {
+            if sh.config.observation.previous_plan {
+                let scenario = &sh.scenarios[self.scenario];
+                self.has_previous = self
+                    .previous
+                    .assign(self.episode.plan_states(scenario))
+                    .is_ok();
+            }
             if let Some(planner) = self.planner.as_mut() {
                 let scenario = &sh.scenarios[self.scenario];
                 let planned = self
@@ -505,6 +523,9 @@ impl Slot {
             ego: self.episode.ego(),
             agents: self.episode.agents(),
             plan: self.episode.plan_view(),
+            previous_plan: self
+                .has_previous
+                .then_some(PlanView::Trajectory(&self.previous)),
             now_us: self.episode.now_us(scenario),
             prev_action: self.prev_action,
         };

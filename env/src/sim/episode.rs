@@ -363,6 +363,15 @@ impl Episode {
         self.plan(scenario, planner)
     }
 
+    /// The current plan's states (a windowed plan's in the log, without a copy).
+    pub(crate) fn plan_states<'a>(&'a self, scenario: &'a Scenario) -> &'a [EgoState] {
+        if self.windowed {
+            &scenario.ego[self.window.range()]
+        } else {
+            self.trajectory.states()
+        }
+    }
+
     /// Replaces the accepted plan by `perturb`ed copies of its states (the same times), in
     /// the episode's own trajectory buffer (`scratch` holds the copy; no allocation once
     /// both are large enough). For the RL environment's plan noise.
@@ -373,11 +382,7 @@ impl Episode {
         perturb: impl FnOnce(&mut [EgoState]),
     ) -> Result<(), SimError> {
         scratch.clear();
-        if self.windowed {
-            scratch.extend_from_slice(&scenario.ego[self.window.range()]);
-        } else {
-            scratch.extend_from_slice(self.trajectory.states());
-        }
+        scratch.extend_from_slice(self.plan_states(scenario));
         perturb(scratch);
         self.windowed = false;
         self.materialized.take();
