@@ -562,7 +562,9 @@ fn plan_noise_shifts_each_plan_afresh_and_stays_deterministic() {
         ..EnvConfig::default()
     };
     let noise = PlanNoise {
+        longitudinal_m: 0.0,
         lateral_m: 0.2,
+        rotation_rad: 0.0,
         heading_rad: 0.0,
         speed_ratio: 0.0,
     };
@@ -654,6 +656,8 @@ fn the_previous_plan_block_repeats_the_plan_before() {
         observation: with_previous,
         plan_noise: Some(PlanNoise {
             lateral_m: 0.3,
+            longitudinal_m: 0.0,
+            rotation_rad: 0.0,
             heading_rad: 0.0,
             speed_ratio: 0.0,
         }),

@@ -186,17 +186,23 @@ impl Default for Perturbation {
 }
 
 /// Random errors of every plan the env's tracker sees, drawn afresh for each plan (normal,
-/// zero mean): behind log replay they imitate a learned planner's plan-to-plan disagreement
-/// (`gapsim simulate` reports it). A plan's future poses are turned by the heading error
-/// about its pose at the current time, their distances from it scaled by one plus the speed
-/// error, and shifted sideways; the pose at the current time stays. Each error is clipped
-/// to three standard deviations. The reward's tracking targets are the perturbed plans.
+/// zero mean, each clipped to three standard deviations): behind log replay they imitate a
+/// learned planner's plan-to-plan disagreement, which `gapsim simulate` reports. A plan's
+/// future poses (after the current time) are turned by the rotation about its pose at the
+/// current time, their distances from it scaled by one plus the speed error, then shifted
+/// along and across that pose's heading; their headings take the rotation and the heading
+/// error. The pose at the current time stays. The reward's tracking targets are the
+/// perturbed plans. The defaults are the sizes measured behind PlanTF (docs/rl-adapter.md).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PlanNoise {
+    /// Standard deviation of the shift along the heading [m].
+    pub longitudinal_m: f64,
     /// Standard deviation of the sideways shift [m].
     pub lateral_m: f64,
-    /// Standard deviation of the rotation [rad].
+    /// Standard deviation of the rotation of the path [rad].
+    pub rotation_rad: f64,
+    /// Standard deviation of an error of the poses' headings alone [rad].
     pub heading_rad: f64,
     /// Standard deviation of the relative distance (speed) error.
     pub speed_ratio: f64,
@@ -204,10 +210,15 @@ pub struct PlanNoise {
 
 impl Default for PlanNoise {
     fn default() -> Self {
+        // consecutive refine20-s2 PlanTF plans behind LQR on synth-test14-random disagree
+        // by RMS 0.077 m along / 0.034 m across / 0.034 rad at 0.1 s ahead and 0.48 m /
+        // 0.22 m / 0.039 rad at 4 s: independent draws per plan disagree by sqrt(2) sigma
         Self {
-            lateral_m: 0.1,
-            heading_rad: 0.02,
-            speed_ratio: 0.02,
+            longitudinal_m: 0.05,
+            lateral_m: 0.025,
+            rotation_rad: 0.005,
+            heading_rad: 0.025,
+            speed_ratio: 0.01,
         }
     }
 }
@@ -363,7 +374,9 @@ impl EnvConfig {
             non_negative("perturbation.speed_mps", p.speed_mps)?;
         }
         if let Some(n) = &self.plan_noise {
+            non_negative("plan_noise.longitudinal_m", n.longitudinal_m)?;
             non_negative("plan_noise.lateral_m", n.lateral_m)?;
+            non_negative("plan_noise.rotation_rad", n.rotation_rad)?;
             non_negative("plan_noise.heading_rad", n.heading_rad)?;
             non_negative("plan_noise.speed_ratio", n.speed_ratio)?;
             if n.speed_ratio > 0.25 {

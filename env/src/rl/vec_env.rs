@@ -506,7 +506,9 @@ impl Slot {
         let now = self.episode.now_us(scenario);
         let rng = &mut self.rng;
         let errors = PlanErrors {
+            longitudinal: clipped_normal(rng, noise.longitudinal_m),
             lateral: clipped_normal(rng, noise.lateral_m),
+            rotation: clipped_normal(rng, noise.rotation_rad),
             heading: clipped_normal(rng, noise.heading_rad),
             speed: clipped_normal(rng, noise.speed_ratio),
         };
@@ -537,29 +539,36 @@ impl Slot {
 /// One plan's draw of [`PlanNoise`](super::PlanNoise).
 #[derive(Debug, Clone, Copy)]
 struct PlanErrors {
+    /// Shift along the pivot's heading [m].
+    longitudinal: f64,
     /// Sideways shift [m].
     lateral: f64,
-    /// Rotation [rad].
+    /// Rotation of the path [rad].
+    rotation: f64,
+    /// Error of the headings alone [rad].
     heading: f64,
     /// Relative distance error.
     speed: f64,
 }
 
 impl PlanErrors {
-    /// Moves the states after `now`: turned by `heading` about the plan's pose at `now` (its
+    /// Moves the states after `now`: turned by `rotation` about the plan's pose at `now` (its
     /// last state at or before `now`), their distances from it scaled by `1 + speed`
-    /// (speeds and accelerations too), and shifted `lateral` to the left of it.
+    /// (speeds and accelerations too), shifted `longitudinal` ahead and `lateral` to the
+    /// left of it; their headings turn by `rotation + heading`.
     fn apply(&self, states: &mut [EgoState], now: i64) {
         let pivot_at = states.iter().rposition(|s| s.time_us <= now).unwrap_or(0);
         let pivot = states[pivot_at];
         let (s0, c0) = pivot.heading.sin_cos();
-        let (sr, cr) = self.heading.sin_cos();
+        let (sr, cr) = self.rotation.sin_cos();
         let scale = 1.0 + self.speed;
+        let shift_x = c0 * self.longitudinal - s0 * self.lateral;
+        let shift_y = s0 * self.longitudinal + c0 * self.lateral;
         for s in states.iter_mut().filter(|s| s.time_us > pivot.time_us) {
             let (dx, dy) = (s.x - pivot.x, s.y - pivot.y);
-            s.x = pivot.x + scale * (cr * dx - sr * dy) - s0 * self.lateral;
-            s.y = pivot.y + scale * (sr * dx + cr * dy) + c0 * self.lateral;
-            s.heading = wrap_angle(s.heading + self.heading);
+            s.x = pivot.x + scale * (cr * dx - sr * dy) + shift_x;
+            s.y = pivot.y + scale * (sr * dx + cr * dy) + shift_y;
+            s.heading = wrap_angle(s.heading + self.rotation + self.heading);
             s.vx *= scale;
             s.vy *= scale;
             s.ax *= scale;
@@ -1072,20 +1081,22 @@ mod tests {
             .collect();
         let before = states.clone();
         let errors = PlanErrors {
+            longitudinal: 0.2,
             lateral: 0.3,
-            heading: std::f64::consts::FRAC_PI_2,
+            rotation: std::f64::consts::FRAC_PI_2,
+            heading: 0.1,
             speed: 0.5,
         };
         errors.apply(&mut states, 100_000);
         // the past and the current pose stay
         assert_eq!(&states[..2], &before[..2]);
-        // 1 and 2 m ahead: turned a quarter left (to +y), 1.5 and 3 m away, then 0.3 m to
-        // the pivot's left (+y as well)
+        // 1, 2 and 3 m ahead: turned a quarter left (to +y), 1.5, 3 and 4.5 m away, then
+        // 0.2 m along and 0.3 m to the left of the pivot's heading (+x, +y)
         for (k, ahead) in [(2, 1.0), (3, 2.0), (4, 3.0)] {
             let s = &states[k];
-            assert!((s.x - 5.0).abs() < 1e-12, "{s:?}");
+            assert!((s.x - 5.2).abs() < 1e-12, "{s:?}");
             assert!((s.y - (1.5 * ahead + 0.3)).abs() < 1e-12, "{s:?}");
-            assert!((s.heading - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+            assert!((s.heading - (std::f64::consts::FRAC_PI_2 + 0.1)).abs() < 1e-12);
             assert_eq!((s.vx, s.ax, s.time_us), (15.0, 1.5, before[k].time_us));
         }
     }
