@@ -1,10 +1,12 @@
 #!/usr/bin/env python3
 """Collects `gapsim simulate --out DIR` runs into one CSV row per run.
 
-    python scripts/collect_closed_loop.py OUT.csv DIR:PLANNER:SEED [DIR:PLANNER:SEED ...]
+    python scripts/collect_closed_loop.py OUT.csv DIR:PLANNER:SEED[:TRACKER] [...]
 
 Each DIR holds a run's summary.json and scenarios.csv; PLANNER is the row's planner label
-(e.g. plantf-small-old-code) and SEED its training seed (`-` for a rule-based planner).
+(e.g. plantf-small-old-code) and SEED its training seed (`-` for a rule-based planner);
+TRACKER, when given, replaces the run's --tracker as the row's tracker label (e.g.
+rl:consistent for an adapter checkpoint, whose path names no variant).
 Columns: planner, tracker, suite, score_kind, seed, score, failed, then the mean of each
 metric over the scenarios that ran (from scenarios.csv). Rows already in OUT.csv for the
 same (planner, tracker, suite, score_kind, seed) are replaced, others kept.
@@ -18,7 +20,7 @@ from pathlib import Path
 KEY = ("planner", "tracker", "suite", "score_kind", "seed")
 
 
-def run_row(directory: Path, planner: str, seed: str) -> dict:
+def run_row(directory: Path, planner: str, seed: str, tracker: str | None = None) -> dict:
     summary = json.loads((directory / "summary.json").read_text())
     with open(directory / "scenarios.csv", newline="") as f:
         rows = list(csv.DictReader(f))
@@ -28,7 +30,7 @@ def run_row(directory: Path, planner: str, seed: str) -> dict:
     suite = Path(cfg["suite"]).name.split("-seed")[0]
     row = {
         "planner": planner,
-        "tracker": cfg["tracker"],
+        "tracker": tracker or cfg["tracker"],
         "suite": suite,
         "score_kind": summary["score_kind"],
         "seed": seed,
@@ -46,10 +48,10 @@ def main() -> None:
     out = Path(sys.argv[1])
     new = []
     for spec in sys.argv[2:]:
-        parts = spec.rsplit(":", 2)
-        if len(parts) != 3:
-            sys.exit(f"{spec}: expected DIR:PLANNER:SEED")
-        new.append(run_row(Path(parts[0]), parts[1], parts[2]))
+        parts = spec.split(":", 3)
+        if len(parts) not in (3, 4):
+            sys.exit(f"{spec}: expected DIR:PLANNER:SEED or DIR:PLANNER:SEED:TRACKER")
+        new.append(run_row(Path(parts[0]), *parts[1:]))
     old = []
     if out.exists():
         with open(out, newline="") as f:

@@ -681,3 +681,52 @@ fn the_previous_plan_block_repeats_the_plan_before() {
         prev_lateral = obs[1 + 5];
     }
 }
+
+#[test]
+fn default_plan_noise_disagrees_from_plan_to_plan_as_plantf_does() {
+    use gapsim::env::sim::{PlanConsistency, SimulationHistory};
+    // behind log replay with the default noise, consecutive plans disagree by about what
+    // consecutive refine20-s2 PlanTF plans did behind LQR (RMS at 0.1 s / 4 s ahead:
+    // longitudinal 0.077 / 0.477 m, lateral 0.034 / 0.217 m, heading 0.034 / 0.039 rad)
+    let suite = scenarios(&[
+        (ScenarioType::HighMagnitudeSpeed, 2),
+        (ScenarioType::FollowingLaneWithLead, 5),
+    ]);
+    let config = EnvConfig {
+        order: EpisodeOrder::Sequential,
+        termination: no_early_termination(),
+        plan_noise: Some(PlanNoise::default()),
+        ..EnvConfig::default()
+    };
+    let mut total = PlanConsistency::default();
+    for env_index in 0..2 {
+        let mut env =
+            VecEnv::new(suite.clone(), EnvPlanner::log_replay(), 2, config.clone()).unwrap();
+        env.reset(4).unwrap();
+        let mut plans = vec![env.episode(env_index).trajectory().clone()];
+        for _ in 0..100 {
+            env.step_commands(&[Command::default(); 2]).unwrap();
+            plans.push(env.episode(env_index).trajectory().clone());
+        }
+        total.merge(&PlanConsistency::of_run(&SimulationHistory {
+            plans,
+            ..SimulationHistory::default()
+        }));
+    }
+    let report = total.report();
+    let (near, far) = (report[0], report[4]);
+    assert_eq!((near.lookahead_s, far.lookahead_s), (0.1, 4.0));
+    let within = |got: f64, want: f64| (got / want - 1.0).abs() < 0.35;
+    for (got, want) in [
+        (near.longitudinal_m, 0.077),
+        (near.lateral_m, 0.034),
+        (near.heading_rad, 0.034),
+        (far.heading_rad, 0.039),
+    ] {
+        assert!(within(got, want), "{got} vs PlanTF's {want}: {report:?}");
+    }
+    // the far errors grow with the distance driven in 4 s (these scenarios are faster
+    // than the suite's average): the same order as PlanTF's
+    assert!((0.2..1.0).contains(&far.longitudinal_m), "{far:?}");
+    assert!((0.1..0.5).contains(&far.lateral_m), "{far:?}");
+}
