@@ -51,7 +51,8 @@ enum Command {
     ImportScenarionet(import_scenarionet::ImportScenarioNetArgs),
     /// Run a suite in closed loop (CLS) or open loop (OLS) and score it as nuPlan does.
     Simulate(simulate::SimulateArgs),
-    /// The imitation-gap table: log replay behind perfect tracking, LQR, iLQR and the RL adapter.
+    /// The imitation-gap table: log replay (and frozen planners such as PlanTF) behind perfect
+    /// tracking, LQR, iLQR and the RL adapter.
     ImitationGap(study::GapArgs),
     /// Train the RL adapter (PPO) behind a frozen planner; resumable.
     TrainAdapter(train::TrainArgs),

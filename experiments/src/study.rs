@@ -2,7 +2,8 @@
 //! log-replay planner (a perfect imitation) behind perfect tracking, LQR, iLQR and the RL
 //! adapter, NR-CLS and R-CLS per suite, with the per-metric breakdown; and the same on the
 //! dynamic bicycle, where the LQR (tuned for the kinematic model) meets a vehicle it does
-//! not model and an adapter trained on that vehicle does not.
+//! not model and an adapter trained on that vehicle does not. `--planners` adds frozen
+//! planners (PlanTF) behind the same trackers: planner x tracker x vehicle model.
 
 use crate::chart::bar_chart;
 use crate::simulate::{load_scenarios, run_suite, PlannerSpec, TorchThreads, TrackerSpec};
@@ -25,6 +26,13 @@ pub struct GapArgs {
         default_value = "synth-test14-random,synth-test14-hard"
     )]
     suites: Vec<String>,
+    /// Planners, comma-separated: log-replay (the paper's experiment) and frozen planners
+    /// such as plantf:PATH, each behind every tracker.
+    #[arg(long, value_delimiter = ',', default_value = "log-replay")]
+    planners: Vec<String>,
+    /// planTF's replan interval for the network planners.
+    #[arg(long, default_value_t = 1)]
+    replan_interval: usize,
     /// RL adapter checkpoint trained on the kinematic bicycle (omit to leave it out).
     #[arg(long)]
     adapter: Option<PathBuf>,
@@ -47,8 +55,9 @@ pub struct GapArgs {
 /// A tracker with the name the table gives it.
 type Named = (String, TrackerSpec);
 
-/// One cell of the study: a suite x agents x vehicle model x tracker run.
+/// One cell of the study: a planner x suite x agents x vehicle model x tracker run.
 struct Entry {
+    planner: String,
     suite: String,
     agents: &'static str,
     vehicle_model: &'static str,
@@ -90,6 +99,24 @@ pub fn imitation_gap(args: GapArgs) -> Result<ExitCode> {
     if args.suites.is_empty() {
         bail!("--suites: give at least one suite");
     }
+    if args.planners.is_empty() {
+        bail!("--planners: give at least one planner");
+    }
+    let planners: Vec<(String, PlannerSpec)> = args
+        .planners
+        .iter()
+        .map(|name| {
+            let spec = match PlannerSpec::parse(name)? {
+                rule_based @ (PlannerSpec::LogReplay
+                | PlannerSpec::Idm
+                | PlannerSpec::PdmClosed) => rule_based,
+                network => network
+                    .with_replan_interval(args.replan_interval)
+                    .with_context(|| format!("--planners {name}"))?,
+            };
+            Ok((planner_label(name), spec))
+        })
+        .collect::<Result<_>>()?;
     args.torch
         .apply(trackers.iter().chain(&dynamic).map(|(_, t)| t))?;
     let kinematic = VehicleModel::from_name("kinematic").context("kinematic model")?;
@@ -104,24 +131,21 @@ pub fn imitation_gap(args: GapArgs) -> Result<ExitCode> {
             ("kinematic", &trackers, &kinematic),
             ("dynamic", &dynamic, &dynamic_model),
         ];
-        for (vehicle_model, list, model) in sets {
+        for ((vehicle_model, list, model), (planner, spec)) in sets
+            .iter()
+            .flat_map(|set| planners.iter().map(move |p| (set, p)))
+        {
             for (agents, mode) in [
                 ("log", SimMode::ClosedLoopNonReactive),
                 ("idm", SimMode::ClosedLoopReactive),
             ] {
-                for (name, tracker) in list {
-                    let label = format!("{suite} {agents} {vehicle_model} {name}");
-                    let run = run_suite(
-                        &scenarios,
-                        &PlannerSpec::LogReplay,
-                        tracker,
-                        model,
-                        mode,
-                        &label,
-                    )?;
+                for (name, tracker) in list.iter() {
+                    let label = format!("{planner} {suite} {agents} {vehicle_model} {name}");
+                    let run = run_suite(&scenarios, spec, tracker, model, mode, &label)?;
                     let failed = run.rows.iter().filter(|r| r.error.is_some()).count();
                     eprintln!("{label}: {:.2} ({:.1} s)", run.final_score, run.wall_s);
                     entries.push(Entry {
+                        planner: planner.clone(),
                         suite: suite.clone(),
                         agents,
                         vehicle_model,
@@ -149,6 +173,27 @@ pub fn imitation_gap(args: GapArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// The name a planner goes by in the tables: log-replay, idm, pdm-closed, or the kind of
+/// network and its checkpoint's folder (`plantf:out/plantf/s2/checkpoint.safetensors` ->
+/// `plantf:s2`).
+fn planner_label(name: &str) -> String {
+    match name.split_once(':') {
+        Some((kind, path)) => {
+            let path = std::path::Path::new(path);
+            let folder = path
+                .parent()
+                .and_then(|p| p.file_name())
+                .or_else(|| path.file_stem())
+                .map_or_else(
+                    || path.display().to_string(),
+                    |f| f.to_string_lossy().into_owned(),
+                );
+            format!("{kind}:{folder}")
+        }
+        None => name.to_owned(),
+    }
+}
+
 fn to_csv(entries: &[Entry]) -> String {
     let names: Vec<&str> = entries
         .iter()
@@ -156,7 +201,7 @@ fn to_csv(entries: &[Entry]) -> String {
         .map(|e| e.metrics.iter().map(|m| m.0).collect())
         .unwrap_or_default();
     let mut csv = format!(
-        "suite,agents,vehicle_model,tracker,score,failed,{}\n",
+        "planner,suite,agents,vehicle_model,tracker,score,failed,{}\n",
         names.join(",")
     );
     for e in entries {
@@ -172,7 +217,8 @@ fn to_csv(entries: &[Entry]) -> String {
             .collect();
         let _ = writeln!(
             csv,
-            "{},{},{},{},{:.2},{},{}",
+            "{},{},{},{},{},{:.2},{},{}",
+            e.planner,
             e.suite,
             e.agents,
             e.vehicle_model,
@@ -187,6 +233,7 @@ fn to_csv(entries: &[Entry]) -> String {
 
 fn score_of(
     entries: &[Entry],
+    planner: &str,
     suite: &str,
     agents: &str,
     model: &str,
@@ -195,7 +242,8 @@ fn score_of(
     entries
         .iter()
         .find(|e| {
-            e.suite == suite
+            e.planner == planner
+                && e.suite == suite
                 && e.agents == agents
                 && e.vehicle_model == model
                 && e.tracker == tracker
@@ -203,93 +251,86 @@ fn score_of(
         .map(|e| e.score)
 }
 
+/// The distinct values of `key` over `entries`, in order of first appearance.
+fn distinct(entries: &[Entry], key: impl Fn(&Entry) -> &String) -> Vec<String> {
+    let mut v: Vec<String> = Vec::new();
+    for e in entries {
+        if !v.contains(key(e)) {
+            v.push(key(e).clone());
+        }
+    }
+    v
+}
+
 fn to_markdown(entries: &[Entry], args: &GapArgs) -> String {
-    let suites: Vec<String> = {
-        let mut v: Vec<String> = Vec::new();
-        for e in entries {
-            if !v.contains(&e.suite) {
-                v.push(e.suite.clone());
-            }
-        }
-        v
-    };
-    let mut md = String::new();
-    let _ = writeln!(md, "## Log replay + tracker, kinematic bicycle\n");
-    let mut head = "| log replay + |".to_string();
-    let mut rule = "|---|".to_string();
-    for s in &suites {
-        let _ = write!(head, " {s} NR-CLS | R-CLS |");
-        rule.push_str("---|---|");
-    }
-    head.push_str(" paper (nuPlan) Test14-random NR / R | Test14-hard NR / R |");
-    rule.push_str("---|---|");
-    let _ = writeln!(md, "{head}\n{rule}");
-    let mut trackers: Vec<String> = Vec::new();
-    for e in entries.iter().filter(|e| e.vehicle_model == "kinematic") {
-        if !trackers.contains(&e.tracker) {
-            trackers.push(e.tracker.clone());
-        }
-    }
+    let suites = distinct(entries, |e| &e.suite);
     let cell = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.2}"));
-    for t in &trackers {
-        let _ = write!(md, "| {t} |");
-        for s in &suites {
-            let _ = write!(
-                md,
-                " {} | {} |",
-                cell(score_of(entries, s, "log", "kinematic", t)),
-                cell(score_of(entries, s, "idm", "kinematic", t))
-            );
-        }
-        match PAPER.iter().find(|p| p.0 == t) {
-            Some((_, p)) => {
-                let _ = writeln!(md, " {} / {} | {} / {} |", p[0], p[1], p[2], p[3]);
+    let mut md = String::new();
+    for planner in distinct(entries, |e| &e.planner) {
+        let paper = planner == "log-replay";
+        for model in ["kinematic", "dynamic"] {
+            let of_model: Vec<&Entry> = entries
+                .iter()
+                .filter(|e| e.planner == planner && e.vehicle_model == model)
+                .collect();
+            if of_model.is_empty() {
+                continue;
             }
-            None => {
-                let _ = writeln!(md, " - | - |");
-            }
-        }
-    }
-    let dynamic: Vec<&Entry> = entries
-        .iter()
-        .filter(|e| e.vehicle_model == "dynamic")
-        .collect();
-    if !dynamic.is_empty() {
-        let _ = writeln!(md, "\n## Log replay + tracker, dynamic bicycle\n");
-        let mut head = "| log replay + |".to_string();
-        let mut rule = "|---|".to_string();
-        for s in &suites {
-            let _ = write!(head, " {s} NR-CLS | R-CLS |");
-            rule.push_str("---|---|");
-        }
-        let _ = writeln!(md, "{head}\n{rule}");
-        let mut names: Vec<String> = Vec::new();
-        for e in &dynamic {
-            if !names.contains(&e.tracker) {
-                names.push(e.tracker.clone());
-            }
-        }
-        for t in &names {
-            let _ = write!(md, "| {t} |");
+            let title = if planner == "log-replay" {
+                "Log replay".to_string()
+            } else {
+                planner.clone()
+            };
+            let _ = writeln!(md, "## {title} + tracker, {model} bicycle\n");
+            let mut head = format!("| {planner} + |");
+            let mut rule = "|---|".to_string();
             for s in &suites {
-                let _ = write!(
-                    md,
-                    " {} | {} |",
-                    cell(score_of(entries, s, "log", "dynamic", t)),
-                    cell(score_of(entries, s, "idm", "dynamic", t))
-                );
+                let _ = write!(head, " {s} NR-CLS | R-CLS |");
+                rule.push_str("---|---|");
+            }
+            let with_paper = paper && model == "kinematic";
+            if with_paper {
+                head.push_str(" paper (nuPlan) Test14-random NR / R | Test14-hard NR / R |");
+                rule.push_str("---|---|");
+            }
+            let _ = writeln!(md, "{head}\n{rule}");
+            let mut trackers: Vec<&String> = Vec::new();
+            for e in &of_model {
+                if !trackers.contains(&&e.tracker) {
+                    trackers.push(&e.tracker);
+                }
+            }
+            for t in trackers {
+                let _ = write!(md, "| {t} |");
+                for s in &suites {
+                    let _ = write!(
+                        md,
+                        " {} | {} |",
+                        cell(score_of(entries, &planner, s, "log", model, t)),
+                        cell(score_of(entries, &planner, s, "idm", model, t))
+                    );
+                }
+                if with_paper {
+                    match PAPER.iter().find(|p| p.0 == t) {
+                        Some((_, p)) => {
+                            let _ = write!(md, " {} / {} | {} / {} |", p[0], p[1], p[2], p[3]);
+                        }
+                        None => md.push_str(" - | - |"),
+                    }
+                }
+                md.push('\n');
             }
             md.push('\n');
         }
     }
-    let _ = writeln!(md, "\nPer-metric means (NR-CLS runs, kinematic bicycle):\n");
+    let _ = writeln!(md, "Per-metric means (NR-CLS runs, kinematic bicycle):\n");
     let names: Vec<&str> = entries
         .iter()
         .find(|e| !e.metrics.is_empty())
         .map(|e| e.metrics.iter().map(|m| m.0).collect())
         .unwrap_or_default();
-    let mut head = "| suite | tracker |".to_string();
-    let mut rule = "|---|---|".to_string();
+    let mut head = "| planner | suite | tracker |".to_string();
+    let mut rule = "|---|---|---|".to_string();
     for n in &names {
         let _ = write!(head, " {n} |");
         rule.push_str("---|");
@@ -299,7 +340,7 @@ fn to_markdown(entries: &[Entry], args: &GapArgs) -> String {
         .iter()
         .filter(|e| e.agents == "log" && e.vehicle_model == "kinematic")
     {
-        let _ = write!(md, "| {} | {} |", e.suite, e.tracker);
+        let _ = write!(md, "| {} | {} | {} |", e.planner, e.suite, e.tracker);
         for n in &names {
             let v = e.metrics.iter().find(|m| m.0 == *n).map(|m| m.1);
             let _ = write!(md, " {} |", v.map_or("-".into(), |x| format!("{x:.4}")));
@@ -312,8 +353,17 @@ fn to_markdown(entries: &[Entry], args: &GapArgs) -> String {
     }
     let _ = writeln!(
         md,
-        "\nProduced by `gapsim imitation-gap --suites {}{}{}{}`.",
+        "\nProduced by `gapsim imitation-gap --suites {}{}{}{}{}`.",
         args.suites.join(","),
+        if args.planners == ["log-replay"] {
+            String::new()
+        } else {
+            format!(
+                " --planners {} --replan-interval {}",
+                args.planners.join(","),
+                args.replan_interval
+            )
+        },
         args.adapter
             .as_ref()
             .map_or(String::new(), |p| format!(" --adapter {}", p.display())),
@@ -329,18 +379,17 @@ fn to_markdown(entries: &[Entry], args: &GapArgs) -> String {
 }
 
 fn chart(entries: &[Entry], args: &GapArgs) -> Result<()> {
-    let mut groups: Vec<(String, String, &'static str)> = Vec::new();
+    let several = distinct(entries, |e| &e.planner).len() > 1;
+    let mut groups: Vec<(String, String, String, &'static str)> = Vec::new();
     let mut trackers: Vec<String> = Vec::new();
     for e in entries.iter().filter(|e| e.vehicle_model == "kinematic") {
-        let key = (
-            e.suite.clone(),
-            format!(
-                "{} {}",
-                e.suite,
-                if e.agents == "log" { "NR-CLS" } else { "R-CLS" }
-            ),
-            e.agents,
-        );
+        let kind = if e.agents == "log" { "NR-CLS" } else { "R-CLS" };
+        let label = if several {
+            format!("{} {} {kind}", e.planner, e.suite)
+        } else {
+            format!("{} {kind}", e.suite)
+        };
+        let key = (e.planner.clone(), e.suite.clone(), label, e.agents);
         if !groups.contains(&key) {
             groups.push(key);
         }
@@ -353,16 +402,20 @@ fn chart(entries: &[Entry], args: &GapArgs) -> Result<()> {
         .map(|t| {
             let values = groups
                 .iter()
-                .map(|(s, _, a)| score_of(entries, s, a, "kinematic", t).unwrap_or(f64::NAN))
+                .map(|(p, s, _, a)| score_of(entries, p, s, a, "kinematic", t).unwrap_or(f64::NAN))
                 .collect();
             (t.clone(), values)
         })
         .collect();
-    let labels: Vec<String> = groups.iter().map(|g| g.1.clone()).collect();
+    let labels: Vec<String> = groups.iter().map(|g| g.2.clone()).collect();
     let low = entries.iter().map(|e| e.score).fold(100.0f64, f64::min);
     bar_chart(
         &args.out.join("imitation_gap.png"),
-        "The imitation gap: log replay behind each tracker (kinematic bicycle)",
+        if several {
+            "The imitation gap: each planner behind each tracker (kinematic bicycle)"
+        } else {
+            "The imitation gap: log replay behind each tracker (kinematic bicycle)"
+        },
         "closed-loop score",
         &labels,
         &series,

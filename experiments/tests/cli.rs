@@ -628,7 +628,7 @@ fn train_adapter_resumes_to_the_uninterrupted_run_and_drives_as_a_tracker() {
     let csv = std::fs::read_to_string(d.join("gap/imitation_gap.csv")).unwrap();
     assert!(
         csv.starts_with(
-            "suite,agents,vehicle_model,tracker,score,failed,no_ego_at_fault_collisions,"
+            "planner,suite,agents,vehicle_model,tracker,score,failed,no_ego_at_fault_collisions,"
         ),
         "{csv}"
     );
@@ -744,6 +744,40 @@ fn train_planner_resumes_and_its_checkpoint_plans_everywhere() {
         adapter.status.success(),
         "{}",
         String::from_utf8_lossy(&adapter.stderr)
+    );
+
+    // the imitation-gap table with the frozen network beside log replay
+    let gap = gapsim()
+        .arg("imitation-gap")
+        .arg("--suites")
+        .arg(&scenario)
+        .arg("--planners")
+        .arg(format!("log-replay,plantf:{}", ckpt.display()))
+        .args(["--replan-interval", "2", "--no-dynamic", "--out"])
+        .arg(d.join("gap"))
+        .output()
+        .unwrap();
+    assert!(
+        gap.status.success(),
+        "{}",
+        String::from_utf8_lossy(&gap.stderr)
+    );
+    let csv = std::fs::read_to_string(d.join("gap/imitation_gap.csv")).unwrap();
+    // 2 planners x (perfect, lqr, ilqr) x (log, idm agents)
+    assert_eq!(csv.lines().count(), 1 + 12, "{csv}");
+    assert_eq!(
+        csv.lines()
+            .filter(|l| l.starts_with("plantf:straight,"))
+            .count(),
+        6,
+        "{csv}"
+    );
+    let md = std::fs::read_to_string(d.join("gap/imitation_gap.md")).unwrap();
+    assert!(
+        md.contains("## plantf:straight + tracker, kinematic bicycle")
+            && md.contains("--planners log-replay,plantf:")
+            && md.contains("--replan-interval 2"),
+        "{md}"
     );
 
     // planTF's replan interval: a network follows its plan between replans; a rule-based
