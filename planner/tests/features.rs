@@ -87,20 +87,18 @@ fn lane(
     let n = [-dy / len * half, dx / len * half];
     let off = |p: Point, k: f64| [p[0] + k * n[0], p[1] + k * n[1]];
     Lane {
-        kind,
-        roadblock,
-        baseline: line(&[a, b]),
-        left: line(&[off(a, 1.0), off(b, 1.0)]),
-        right: line(&[off(a, -1.0), off(b, -1.0)]),
-        width: 2.0 * half,
-        speed_limit,
-        successors: Vec::new(),
-        predecessors: Vec::new(),
-        left_neighbor: None,
-        right_neighbor: None,
-        intersection: None,
         traffic_light: light,
-        stop_line: None,
+        ..Lane::unconnected(
+            kind,
+            roadblock,
+            line(&[a, b]),
+            (
+                line(&[off(a, 1.0), off(b, 1.0)]),
+                line(&[off(a, -1.0), off(b, -1.0)]),
+            ),
+            2.0 * half,
+            speed_limit,
+        )
     }
 }
 

@@ -17,6 +17,23 @@ use index::SpatialIndex;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+/// Left and right boundaries at `half` metres from the baseline, along the heading of the
+/// chord through each point's neighbours.
+fn offset_sides(baseline: &Polyline, half: f64) -> (Polyline, Polyline) {
+    let pts = baseline.points();
+    let n = pts.len();
+    let mut left = Vec::with_capacity(n);
+    let mut right = Vec::with_capacity(n);
+    for i in 0..n {
+        let (a, b) = (pts[i.saturating_sub(1)], pts[(i + 1).min(n - 1)]);
+        let h = (b[1] - a[1]).atan2(b[0] - a[0]);
+        let (s, c) = h.sin_cos();
+        left.push([pts[i][0] - half * s, pts[i][1] + half * c]);
+        right.push([pts[i][0] + half * s, pts[i][1] - half * c]);
+    }
+    (Polyline::new(left), Polyline::new(right))
+}
+
 /// Whether a lane is an ordinary lane or a connector through an intersection.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -61,6 +78,48 @@ pub struct Lane {
 }
 
 impl Lane {
+    /// A lane of `kind` in `roadblock` between the `sides` (left, right), `width` wide,
+    /// with no links, neighbours, intersection, light or stop line (the map's builder adds
+    /// those).
+    pub fn unconnected(
+        kind: LaneKind,
+        roadblock: u32,
+        baseline: Polyline,
+        (left, right): (Polyline, Polyline),
+        width: f64,
+        speed_limit: Option<f64>,
+    ) -> Self {
+        Self {
+            kind,
+            roadblock,
+            baseline,
+            left,
+            right,
+            width,
+            speed_limit,
+            successors: Vec::new(),
+            predecessors: Vec::new(),
+            left_neighbor: None,
+            right_neighbor: None,
+            intersection: None,
+            traffic_light: None,
+            stop_line: None,
+        }
+    }
+
+    /// [`Lane::unconnected`] in roadblock 0 with its sides `width / 2` either side of the
+    /// baseline (offset along each point's local heading), as the importers build lanes
+    /// before grouping them into roadblocks.
+    pub fn offset(
+        kind: LaneKind,
+        baseline: Polyline,
+        width: f64,
+        speed_limit: Option<f64>,
+    ) -> Self {
+        let sides = offset_sides(&baseline, width / 2.0);
+        Self::unconnected(kind, 0, baseline, sides, width, speed_limit)
+    }
+
     /// The lane's area: left boundary then the right boundary backwards.
     pub fn polygon(&self) -> Polygon {
         let mut v: Vec<Point> = self.left.points().to_vec();

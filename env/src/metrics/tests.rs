@@ -17,22 +17,17 @@ const DT: f64 = 0.1;
 const LIMIT: f64 = 10.0;
 
 fn straight_lane(roadblock: u32, x0: f64, x1: f64, y: f64) -> Lane {
-    Lane {
-        kind: LaneKind::Lane,
+    Lane::unconnected(
+        LaneKind::Lane,
         roadblock,
-        baseline: Polyline::new(vec![[x0, y], [x1, y]]),
-        left: Polyline::new(vec![[x0, y + 2.0], [x1, y + 2.0]]),
-        right: Polyline::new(vec![[x0, y - 2.0], [x1, y - 2.0]]),
-        width: 4.0,
-        speed_limit: Some(LIMIT),
-        successors: Vec::new(),
-        predecessors: Vec::new(),
-        left_neighbor: None,
-        right_neighbor: None,
-        intersection: None,
-        traffic_light: None,
-        stop_line: None,
-    }
+        Polyline::new(vec![[x0, y], [x1, y]]),
+        (
+            Polyline::new(vec![[x0, y + 2.0], [x1, y + 2.0]]),
+            Polyline::new(vec![[x0, y - 2.0], [x1, y - 2.0]]),
+        ),
+        4.0,
+        Some(LIMIT),
+    )
 }
 
 fn test_map() -> Map {

@@ -165,22 +165,6 @@ pub(crate) fn infer_width(baseline: &Polyline, boundaries: &[Polyline]) -> f64 {
     (2.0 * halves[halves.len() / 2]).clamp(2.5, 5.5)
 }
 
-/// Left and right boundaries at `half` metres from the baseline.
-pub(crate) fn offset_sides(baseline: &Polyline, half: f64) -> (Polyline, Polyline) {
-    let pts = baseline.points();
-    let n = pts.len();
-    let mut left = Vec::with_capacity(n);
-    let mut right = Vec::with_capacity(n);
-    for i in 0..n {
-        let (a, b) = (pts[i.saturating_sub(1)], pts[(i + 1).min(n - 1)]);
-        let h = (b[1] - a[1]).atan2(b[0] - a[0]);
-        let (s, c) = h.sin_cos();
-        left.push([pts[i][0] - half * s, pts[i][1] + half * c]);
-        right.push([pts[i][0] + half * s, pts[i][1] - half * c]);
-    }
-    (Polyline::new(left), Polyline::new(right))
-}
-
 /// Adds a stop line across the end of the lane whose end is nearest to `p` (within 10 m).
 pub(crate) fn add_stop_line(d: &mut MapData, p: Point) {
     // Nearest lane end within 10 m.
@@ -622,24 +606,7 @@ mod tests {
                 [a[0] + u * (b[0] - a[0]), a[1] + u * (b[1] - a[1])]
             })
             .collect();
-        let baseline = Polyline::new(pts);
-        let (left, right) = offset_sides(&baseline, 1.75);
-        Lane {
-            kind: LaneKind::Lane,
-            roadblock: 0,
-            baseline,
-            left,
-            right,
-            width: 3.5,
-            speed_limit: None,
-            successors: vec![],
-            predecessors: vec![],
-            left_neighbor: None,
-            right_neighbor: None,
-            intersection: None,
-            traffic_light: None,
-            stop_line: None,
-        }
+        Lane::offset(LaneKind::Lane, Polyline::new(pts), 3.5, None)
     }
 
     #[test]

@@ -30,7 +30,7 @@
 
 use super::import::{
     add_stop_line, dedup, ego_log, group_roadblocks, infer_successors, infer_width, neighbor_pairs,
-    offset_sides, route_of, LoggedTrack,
+    route_of, LoggedTrack,
 };
 use super::{
     AgentKind, AgentState, AgentTrack, LightState, Metadata, Scenario, TrafficLightTrack,
@@ -457,24 +457,9 @@ fn build_map(r: &Reader, root: &Value) -> Result<(MapData, Vec<i64>), ImportErro
         }
         let baseline = Polyline::new(pts);
         let width = infer_width(&baseline, &boundaries);
-        let (left, right) = offset_sides(&baseline, width / 2.0);
-        data.lanes.push(Lane {
-            kind: LaneKind::Lane,
-            // set by `connect_lanes`
-            roadblock: 0,
-            baseline,
-            left,
-            right,
-            width,
-            speed_limit: None,
-            successors: vec![],
-            predecessors: vec![],
-            left_neighbor: None,
-            right_neighbor: None,
-            intersection: None,
-            traffic_light: None,
-            stop_line: None,
-        });
+        // roadblocks are set by `connect_lanes`
+        data.lanes
+            .push(Lane::offset(LaneKind::Lane, baseline, width, None));
         lane_ids.push(road.id);
     }
     connect_lanes(&mut data);

@@ -200,22 +200,14 @@ impl Builder {
         speed_limit: f64,
     ) -> u32 {
         let id = self.data.lanes.len() as u32;
-        self.data.lanes.push(Lane {
+        self.data.lanes.push(Lane::unconnected(
             kind,
             roadblock,
-            baseline: Polyline::new(strip.baseline),
-            left: Polyline::new(strip.left),
-            right: Polyline::new(strip.right),
+            Polyline::new(strip.baseline),
+            (Polyline::new(strip.left), Polyline::new(strip.right)),
             width,
-            speed_limit: Some(speed_limit),
-            successors: Vec::new(),
-            predecessors: Vec::new(),
-            left_neighbor: None,
-            right_neighbor: None,
-            intersection: None,
-            traffic_light: None,
-            stop_line: None,
-        });
+            Some(speed_limit),
+        ));
         self.data.roadblocks[roadblock as usize].lanes.push(id);
         id
     }

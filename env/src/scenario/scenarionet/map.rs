@@ -26,7 +26,6 @@ use crate::geometry::{wrap_angle, Point, Polygon, Polyline};
 use crate::map::{AreaKind, DrivableArea, Lane, LaneKind, LineKind, MapData, MapLine};
 use crate::scenario::import::{
     add_stop_line, dedup, group_roadblocks, infer_neighbors, infer_successors, infer_width,
-    offset_sides,
 };
 use crate::scenario::scenarionet::pickle::Value;
 use std::collections::{BTreeMap, HashMap};
@@ -346,28 +345,14 @@ pub(crate) fn build_map(
             }
         };
         l.connector = Some(connector);
-        let (left, right) = offset_sides(&l.baseline, width / 2.0);
         lane_of.insert(l.key.clone(), data.lanes.len() as u32);
-        data.lanes.push(Lane {
-            kind: if connector {
-                LaneKind::Connector
-            } else {
-                LaneKind::Lane
-            },
-            roadblock: 0,
-            baseline: l.baseline.clone(),
-            left,
-            right,
-            width,
-            speed_limit: l.speed_limit,
-            successors: vec![],
-            predecessors: vec![],
-            left_neighbor: None,
-            right_neighbor: None,
-            intersection: None,
-            traffic_light: None,
-            stop_line: None,
-        });
+        let kind = if connector {
+            LaneKind::Connector
+        } else {
+            LaneKind::Lane
+        };
+        data.lanes
+            .push(Lane::offset(kind, l.baseline.clone(), width, l.speed_limit));
     }
 
     // Connectivity.
