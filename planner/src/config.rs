@@ -5,6 +5,17 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::PlannerError;
 
+/// The largest token width a config may ask for (8 times the released model's).
+pub const MAX_DIM: i64 = 1024;
+/// The most fusion layers a config may ask for.
+pub const MAX_ENCODER_DEPTH: i64 = 32;
+/// The most trajectory modes a config may ask for.
+pub const MAX_MODES: i64 = 64;
+/// The most planned poses a config may ask for (30 s at 10 Hz).
+pub const MAX_FUTURE_STEPS: i64 = 300;
+/// The most history frames a config may ask for (10 s at 10 Hz).
+pub const MAX_HISTORY_STEPS: i64 = 101;
+
 /// Hyper-parameters of the PlanTF network. [`PlanTfConfig::paper`] is the released model.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -71,10 +82,13 @@ impl PlanTfConfig {
     pub fn validate(&self) -> Result<(), PlannerError> {
         let bad =
             |field: &'static str, problem: String| Err(PlannerError::Config { field, problem });
-        if self.dim <= 0 || self.dim % 8 != 0 {
+        if self.dim <= 0 || self.dim % 8 != 0 || self.dim > MAX_DIM {
             return bad(
                 "dim",
-                format!("must be a positive multiple of 8, got {}", self.dim),
+                format!(
+                    "must be a positive multiple of 8 up to {MAX_DIM}, got {}",
+                    self.dim
+                ),
             );
         }
         if self.num_heads <= 0 || self.dim % self.num_heads != 0 {
@@ -101,17 +115,15 @@ impl PlanTfConfig {
                 format!("must be 9, got {}", self.history_channel),
             );
         }
-        if self.history_steps < 2 {
-            return bad(
-                "history_steps",
-                format!("must be at least 2, got {}", self.history_steps),
-            );
-        }
-        if self.future_steps < 1 || self.num_modes < 1 || self.encoder_depth < 1 {
-            return bad(
-                "future_steps/num_modes/encoder_depth",
-                "must be at least 1".to_owned(),
-            );
+        for (field, value, low, high) in [
+            ("history_steps", self.history_steps, 2, MAX_HISTORY_STEPS),
+            ("future_steps", self.future_steps, 1, MAX_FUTURE_STEPS),
+            ("num_modes", self.num_modes, 1, MAX_MODES),
+            ("encoder_depth", self.encoder_depth, 1, MAX_ENCODER_DEPTH),
+        ] {
+            if !(low..=high).contains(&value) {
+                return bad(field, format!("must lie in {low}..={high}, got {value}"));
+            }
         }
         if !(0.0..1.0).contains(&self.drop_path) {
             return bad(
@@ -126,5 +138,35 @@ impl PlanTfConfig {
             );
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sizes_beyond_their_bounds_are_refused_naming_the_field() {
+        assert!(PlanTfConfig::paper().validate().is_ok());
+        let check = |edit: &dyn Fn(&mut PlanTfConfig), field: &str| {
+            let mut c = PlanTfConfig::paper();
+            edit(&mut c);
+            let e = c.validate().expect_err("refused");
+            assert!(
+                matches!(&e, PlannerError::Config { field: f, .. } if *f == field),
+                "{e}"
+            );
+        };
+        check(&|c| c.dim = 2048, "dim");
+        check(&|c| c.dim = 12, "dim");
+        check(&|c| c.encoder_depth = 33, "encoder_depth");
+        check(&|c| c.encoder_depth = 0, "encoder_depth");
+        check(&|c| c.num_modes = 65, "num_modes");
+        check(&|c| c.future_steps = 301, "future_steps");
+        check(&|c| c.history_steps = 1, "history_steps");
+        // the bounds themselves are accepted
+        let mut c = PlanTfConfig::paper();
+        (c.dim, c.encoder_depth, c.num_modes) = (MAX_DIM, MAX_ENCODER_DEPTH, MAX_MODES);
+        assert!(c.validate().is_ok());
     }
 }
