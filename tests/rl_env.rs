@@ -567,6 +567,7 @@ fn plan_noise_shifts_each_plan_afresh_and_stays_deterministic() {
         rotation_rad: 0.0,
         heading_rad: 0.0,
         speed_ratio: 0.0,
+        clean_targets: false,
     };
     let mut clean = VecEnv::new(suite.clone(), EnvPlanner::log_replay(), 1, config(None)).unwrap();
     let mut noisy = VecEnv::new(
@@ -660,6 +661,7 @@ fn the_previous_plan_block_repeats_the_plan_before() {
             rotation_rad: 0.0,
             heading_rad: 0.0,
             speed_ratio: 0.0,
+            clean_targets: false,
         }),
         ..EnvConfig::default()
     };
@@ -729,4 +731,56 @@ fn default_plan_noise_disagrees_from_plan_to_plan_as_plantf_does() {
     // than the suite's average): the same order as PlanTF's
     assert!((0.2..1.0).contains(&far.longitudinal_m), "{far:?}");
     assert!((0.1..0.5).contains(&far.lateral_m), "{far:?}");
+}
+
+#[test]
+fn clean_targets_pay_the_plans_before_their_noise() {
+    // behind log replay, with the same actions: the noisy env with clean targets pays
+    // exactly the noiseless env's rewards while it observes other plans; with perturbed
+    // targets it pays less
+    let suite = scenarios(&[(ScenarioType::StartingLeftTurn, 5)]);
+    let config = |noise: Option<PlanNoise>| {
+        let mut c = EnvConfig {
+            order: EpisodeOrder::Sequential,
+            termination: no_early_termination(),
+            plan_noise: noise,
+            ..EnvConfig::default()
+        };
+        c.reward.tracking_horizon = 5;
+        c
+    };
+    let drive = |noise: Option<PlanNoise>| {
+        let mut env =
+            VecEnv::new(suite.clone(), EnvPlanner::log_replay(), 1, config(noise)).unwrap();
+        let mut obs = env.reset(6).unwrap().obs.to_vec();
+        let mut rewards = Vec::new();
+        for k in 0..80 {
+            let v = env.step(&[0.05 * ((k % 5) as f32 - 2.0), 0.0]).unwrap();
+            rewards.push(v.reward[0]);
+            obs.extend_from_slice(v.obs);
+        }
+        (rewards, obs)
+    };
+    let noisy = PlanNoise {
+        lateral_m: 0.2,
+        ..PlanNoise::default()
+    };
+    let (plain, plain_obs) = drive(None);
+    let (clean, clean_obs) = drive(Some(PlanNoise {
+        clean_targets: true,
+        ..noisy
+    }));
+    let (perturbed, _) = drive(Some(noisy));
+    assert_eq!(clean, plain);
+    assert_ne!(
+        clean_obs, plain_obs,
+        "the observation shows the noisy plans"
+    );
+    let sum = |r: &[f32]| r.iter().sum::<f32>();
+    assert!(
+        sum(&perturbed) < sum(&plain) - 1.0,
+        "{} vs {}",
+        sum(&perturbed),
+        sum(&plain)
+    );
 }

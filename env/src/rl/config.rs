@@ -192,7 +192,9 @@ impl Default for Perturbation {
 /// current time, their distances from it scaled by one plus the speed error, then shifted
 /// along and across that pose's heading; their headings take the rotation and the heading
 /// error. The pose at the current time stays. The reward's tracking targets are the
-/// perturbed plans. The defaults are the sizes measured behind PlanTF (docs/rl-adapter.md).
+/// perturbed plans, or with `clean_targets` the plans before the noise (the tracker then
+/// learns to follow what the noisy plans have in common). The defaults are the sizes
+/// measured behind PlanTF (docs/rl-adapter.md).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PlanNoise {
@@ -206,6 +208,9 @@ pub struct PlanNoise {
     pub heading_rad: f64,
     /// Standard deviation of the relative distance (speed) error.
     pub speed_ratio: f64,
+    /// Pay the tracking reward for the plans before the noise (the observation still shows
+    /// the perturbed ones).
+    pub clean_targets: bool,
 }
 
 impl Default for PlanNoise {
@@ -219,6 +224,7 @@ impl Default for PlanNoise {
             rotation_rad: 0.005,
             heading_rad: 0.025,
             speed_ratio: 0.01,
+            clean_targets: false,
         }
     }
 }

@@ -160,6 +160,8 @@ struct Slot {
     planner: Option<Box<dyn Planner>>,
     /// A plan's states while plan noise perturbs them.
     scratch: Vec<EgoState>,
+    /// The current plan before its noise (kept with `plan_noise.clean_targets`).
+    clean: Trajectory,
     /// The plan before the current one (kept when the observation has `previous_plan`).
     previous: Trajectory,
     /// Whether `previous` holds this episode's previous plan.
@@ -209,6 +211,11 @@ impl Slot {
             planner: None,
             scratch: Vec::with_capacity(PLAN_STATES),
             previous: {
+                let mut t = Trajectory::default();
+                t.reserve(PLAN_STATES);
+                t
+            },
+            clean: {
                 let mut t = Trajectory::default();
                 t.reserve(PLAN_STATES);
                 t
@@ -436,16 +443,22 @@ impl Slot {
         let config = sh.config;
         let (now, next) = self.episode.step_times(scenario);
         let horizon = config.reward.tracking_horizon;
+        // the reward's plan: the one observed, or the one before its noise
+        let clean = config.plan_noise.is_some_and(|n| n.clean_targets);
+        let target_plan = if clean {
+            PlanView::Trajectory(&self.clean)
+        } else {
+            self.episode.plan_view()
+        };
         if horizon > 1 {
-            let plan = self.episode.plan_view();
             self.plans.record(now, next - now, horizon, |t| {
-                plan.pose_at(t).ok().map(|p| [p.x, p.y])
+                target_plan.pose_at(t).ok().map(|p| [p.x, p.y])
             });
         }
         let prev = *self.episode.ego();
         let applied = self.actuator.apply(command);
         let state = sh.model.propagate(&prev, applied, next - now);
-        let target = self.episode.plan_view().pose_at(next);
+        let target = target_plan.pose_at(next);
         if let Err(e) = self.episode.advance(scenario, state) {
             return Some((DoneReason::Failure, Some(e.to_string())));
         }
@@ -512,8 +525,9 @@ impl Slot {
             heading: clipped_normal(rng, noise.heading_rad),
             speed: clipped_normal(rng, noise.speed_ratio),
         };
+        let clean = noise.clean_targets.then_some(&mut self.clean);
         self.episode
-            .perturb_plan(scenario, &mut self.scratch, |states| {
+            .perturb_plan(scenario, &mut self.scratch, clean, |states| {
                 errors.apply(states, now)
             })
     }

@@ -374,25 +374,31 @@ impl Episode {
 
     /// Replaces the accepted plan by `perturb`ed copies of its states (the same times), in
     /// the episode's own trajectory buffer (`scratch` holds the copy; no allocation once
-    /// both are large enough). For the RL environment's plan noise.
+    /// both are large enough); `clean`, when given, receives the plan as it was. For the
+    /// RL environment's plan noise.
     pub(crate) fn perturb_plan(
         &mut self,
         scenario: &Scenario,
         scratch: &mut Vec<EgoState>,
+        clean: Option<&mut Trajectory>,
         perturb: impl FnOnce(&mut [EgoState]),
     ) -> Result<(), SimError> {
+        let (iteration, time_s) = (self.k, self.time_s(scenario));
+        let fail = move |e: crate::trajectory::TrajectoryError| SimError::Control {
+            iteration,
+            time_s,
+            source: e.into(),
+        };
         scratch.clear();
         scratch.extend_from_slice(self.plan_states(scenario));
+        if let Some(clean) = clean {
+            clean.assign(scratch).map_err(fail)?;
+        }
         perturb(scratch);
         self.windowed = false;
         self.materialized.take();
-        self.trajectory
-            .assign(scratch)
-            .map_err(|e| SimError::Control {
-                iteration: self.k,
-                time_s: self.time_s(scenario),
-                source: e.into(),
-            })
+        let result = self.trajectory.assign(scratch);
+        result.map_err(fail)
     }
 
     /// Checks the trajectory written through [`Episode::planner_io`] (it must cover the

@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# Collects the runs of docs/rl-adapter.md "Behind the frozen PlanTF" into
+# docs/results/adapter_behind_plantf.csv (one row per run; runs not yet there are skipped).
+# The runs: `gapsim simulate --suite data/suites/synth-test14-random-seed0-n20.bin
+# [--planner plantf:out/plantf/refine20-s2/checkpoint.safetensors] --tracker T
+# [--agents idm] --torch-threads 1 --out out/plantf/eval17/NAME`.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+E=out/plantf/eval17
+P=plantf-small-refine20-s2
+specs=()
+add() { [ -f "$1/summary.json" ] && specs+=("$1:$2:$3:$4") || echo "skipped $1 (not run)"; }
+add out/plantf/eval-refine/s2-lqr-random "$P" - lqr
+add out/plantf/eval-refine/s2-perfect-random "$P" - perfect
+add $E/s2-ilqr "$P" - ilqr
+add $E/s2-lqr-rcls "$P" - lqr
+add $E/s2-ilqr-rcls "$P" - ilqr
+add $E/s2-lqr-ri5 "$P-replan5" - lqr
+add $E/s2-perfect-ri5 "$P-replan5" - perfect
+add $E/s2-adapterlr "$P" 1 rl:paper
+for s in 2 3; do add $E/s2-paper-s$s "$P" $s rl:paper; done
+for t in perfect lqr ilqr; do add $E/lr-$t log-replay - $t; done
+for s in 1 2 3; do add $E/lr-paper-s$s log-replay $s rl:paper; done
+for v in consistent safe; do
+  for s in 1 2 3; do
+    add $E/s2-$v-s$s "$P" $s rl:$v
+    add $E/lr-$v-s$s log-replay $s rl:$v
+  done
+done
+python3 scripts/collect_closed_loop.py docs/results/adapter_behind_plantf.csv "${specs[@]}"
