@@ -21,7 +21,8 @@ add $E/s2-adapterlr "$P" 1 rl:paper
 for s in 2 3; do add $E/s2-paper-s$s "$P" $s rl:paper; done
 for t in perfect lqr ilqr; do add $E/lr-$t log-replay - $t; done
 for s in 1 2 3; do add $E/lr-paper-s$s log-replay $s rl:paper; done
-for v in consistent safe; do
+for s in 1 2 3; do add $E/s2-consistent-s$s-rcls "$P" $s rl:consistent; done
+for v in consistent safe denoise; do
   for s in 1 2 3; do
     add $E/s2-$v-s$s "$P" $s rl:$v
     add $E/lr-$v-s$s log-replay $s rl:$v
