@@ -21,7 +21,7 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::time::Instant;
 
 /// Arguments of `gapsim simulate`.
@@ -359,23 +359,11 @@ pub fn run_suite(
             .build(model)
             .expect("the tracker was built once above from the same checkpoint bytes")
     };
-    // per scenario, merged in suite order below (the same sums on any thread count)
-    let consistency: Mutex<Vec<(usize, PlanConsistency)>> = Mutex::new(Vec::new());
-    // the runners lend the suite's own scenarios: their addresses name them
-    let index_of: std::collections::HashMap<usize, usize> = scenarios
-        .iter()
-        .enumerate()
-        .map(|(i, s)| (std::ptr::from_ref(s) as usize, i))
-        .collect();
     let evaluate = |s: &Scenario, h: &SimulationHistory| {
-        if let Some(&i) = index_of.get(&(std::ptr::from_ref(s) as usize)) {
-            let c = PlanConsistency::of_run(h);
-            consistency
-                .lock()
-                .unwrap_or_else(|e| e.into_inner())
-                .push((i, c));
-        }
-        gapsim_env::sim::score(mode, s, h)
+        (
+            gapsim_env::sim::score(mode, s, h),
+            PlanConsistency::of_run(h),
+        )
     };
     let progress = |done: usize, _: usize| bar.set_position(done as u64);
     let results = match planner.batch_planner()? {
@@ -402,19 +390,24 @@ pub fn run_suite(
     };
     bar.finish_and_clear();
     let wall_s = start.elapsed().as_secs_f64();
+    // merged in suite order: the same sums on any thread count
+    let mut plan_consistency = PlanConsistency::default();
     let rows: Vec<Row> = scenarios
         .iter()
         .zip(results)
         .map(|(s, r)| {
             let scenario_type = s.scenario_type.map_or("untagged", |t| t.name()).to_owned();
             match r {
-                Ok((metrics, score)) => Row {
-                    name: s.name.clone(),
-                    scenario_type,
-                    metrics,
-                    score: Some(score),
-                    error: None,
-                },
+                Ok(((metrics, score), consistency)) => {
+                    plan_consistency.merge(&consistency);
+                    Row {
+                        name: s.name.clone(),
+                        scenario_type,
+                        metrics,
+                        score: Some(score),
+                        error: None,
+                    }
+                }
                 Err(e) => Row {
                     name: s.name.clone(),
                     scenario_type,
@@ -428,12 +421,6 @@ pub fn run_suite(
     // nuPlan's summary: a failed scenario scores 0.
     let final_score =
         100.0 * rows.iter().map(|r| r.score.unwrap_or(0.0)).sum::<f64>() / rows.len().max(1) as f64;
-    let mut per_scenario = consistency.into_inner().unwrap_or_else(|e| e.into_inner());
-    per_scenario.sort_by_key(|(i, _)| *i);
-    let mut plan_consistency = PlanConsistency::default();
-    for (_, c) in &per_scenario {
-        plan_consistency.merge(c);
-    }
     Ok(SuiteRun {
         rows,
         final_score,

@@ -536,6 +536,26 @@ fn train(d: &Path, scenario: &Path, out: &str, extra: &[&str]) -> std::process::
         .unwrap()
 }
 
+/// Runs `gapsim imitation-gap --suites SCENARIO ARGS --out OUT`, checks that it succeeded
+/// and returns its imitation_gap.csv.
+fn imitation_gap(scenario: &Path, args: &[String], out: &Path) -> String {
+    let gap = gapsim()
+        .arg("imitation-gap")
+        .arg("--suites")
+        .arg(scenario)
+        .args(args)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap();
+    assert!(
+        gap.status.success(),
+        "{}",
+        String::from_utf8_lossy(&gap.stderr)
+    );
+    std::fs::read_to_string(out.join("imitation_gap.csv")).unwrap()
+}
+
 /// The log without its wall-clock columns (the only ones that differ between runs).
 fn log_without_timings(path: &Path) -> Vec<String> {
     let text = std::fs::read_to_string(path).unwrap();
@@ -609,23 +629,15 @@ fn train_adapter_resumes_to_the_uninterrupted_run_and_drives_as_a_tracker() {
         String::from_utf8_lossy(&sim.stderr)
     );
     assert!(String::from_utf8_lossy(&sim.stdout).contains("tracker rl-adapter"));
-    let gap = gapsim()
-        .arg("imitation-gap")
-        .arg("--suites")
-        .arg(&scenario)
-        .arg("--adapter")
-        .arg(&ckpt)
-        .arg("--no-dynamic")
-        .arg("--out")
-        .arg(d.join("gap"))
-        .output()
-        .unwrap();
-    assert!(
-        gap.status.success(),
-        "{}",
-        String::from_utf8_lossy(&gap.stderr)
+    let csv = imitation_gap(
+        &scenario,
+        &[
+            "--adapter".into(),
+            ckpt.display().to_string(),
+            "--no-dynamic".into(),
+        ],
+        &d.join("gap"),
     );
-    let csv = std::fs::read_to_string(d.join("gap/imitation_gap.csv")).unwrap();
     assert!(
         csv.starts_with(
             "planner,suite,agents,vehicle_model,tracker,score,failed,no_ego_at_fault_collisions,"
@@ -747,22 +759,17 @@ fn train_planner_resumes_and_its_checkpoint_plans_everywhere() {
     );
 
     // the imitation-gap table with the frozen network beside log replay
-    let gap = gapsim()
-        .arg("imitation-gap")
-        .arg("--suites")
-        .arg(&scenario)
-        .arg("--planners")
-        .arg(format!("log-replay,plantf:{}", ckpt.display()))
-        .args(["--replan-interval", "2", "--no-dynamic", "--out"])
-        .arg(d.join("gap"))
-        .output()
-        .unwrap();
-    assert!(
-        gap.status.success(),
-        "{}",
-        String::from_utf8_lossy(&gap.stderr)
+    let csv = imitation_gap(
+        &scenario,
+        &[
+            "--planners".into(),
+            format!("log-replay,plantf:{}", ckpt.display()),
+            "--replan-interval".into(),
+            "2".into(),
+            "--no-dynamic".into(),
+        ],
+        &d.join("gap"),
     );
-    let csv = std::fs::read_to_string(d.join("gap/imitation_gap.csv")).unwrap();
     // 2 planners x (perfect, lqr, ilqr) x (log, idm agents)
     assert_eq!(csv.lines().count(), 1 + 12, "{csv}");
     assert_eq!(

@@ -210,16 +210,8 @@ impl Slot {
             plans: Box::new(PlanMemory::new()),
             planner: None,
             scratch: Vec::with_capacity(PLAN_STATES),
-            previous: {
-                let mut t = Trajectory::default();
-                t.reserve(PLAN_STATES);
-                t
-            },
-            clean: {
-                let mut t = Trajectory::default();
-                t.reserve(PLAN_STATES);
-                t
-            },
+            previous: plan_buffer(),
+            clean: plan_buffer(),
             has_previous: false,
             actuator: Actuator::new(config.actuator).map_err(|e| RlError::Config {
                 field: "actuator",
@@ -548,6 +540,13 @@ impl Slot {
         let offsets = sh.plan_offsets_us.iter().copied();
         write_observation(&sh.config.observation, &input, offsets, out);
     }
+}
+
+/// An empty trajectory with room for a plan of [`PLAN_STATES`] states.
+fn plan_buffer() -> Trajectory {
+    let mut t = Trajectory::default();
+    t.reserve(PLAN_STATES);
+    t
 }
 
 /// One plan's draw of [`PlanNoise`](super::PlanNoise).
