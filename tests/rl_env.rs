@@ -6,7 +6,7 @@ use gapsim::env::dynamics::{ActuatorConfig, Command, VehicleModel};
 use gapsim::env::metrics::closed_loop_score;
 use gapsim::env::planner::{BatchPlanner, LogReplay, PlanError, Planner, PlannerInput};
 use gapsim::env::rl::{
-    observation_size, AutoresetMode, DoneReason, EnvConfig, EnvPlanner, EpisodeOrder,
+    observation_size, ActionConfig, AutoresetMode, DoneReason, EnvConfig, EnvPlanner, EpisodeOrder,
     ObservationConfig, Perturbation, PlanNoise, RlError, TerminationConfig, VecEnv, VectorEnv,
     REWARD_TERMS,
 };
@@ -97,6 +97,73 @@ fn lqr_commands_through_the_env_reproduce_simulate_exactly() {
         }
         let score = closed_loop_score(&suite[0], &h).score;
         assert_eq!(cls, Some(score), "{t:?}");
+    }
+}
+
+/// A residual policy (`action.residual_lqr`) adds its scaled action to nuPlan's LQR command,
+/// which `observation.lqr_command` shows it: zero actions drive exactly as LQR does, the
+/// observation's last two values are LQR's command for the state and plan, and a constant
+/// residual drives as LQR's command plus its scaled value given as commands.
+#[test]
+fn a_residual_action_is_added_to_the_lqr_command_it_observes() {
+    let suite = scenarios(&[(ScenarioType::StartingLeftTurn, 5)]);
+    let plain = EnvConfig {
+        order: EpisodeOrder::Sequential,
+        termination: no_early_termination(),
+        ..EnvConfig::default()
+    };
+    let residual = EnvConfig {
+        action: ActionConfig {
+            accel_scale: 1.0,
+            steering_rate_scale: 0.2,
+            residual_lqr: true,
+        },
+        observation: ObservationConfig {
+            lqr_command: true,
+            ..ObservationConfig::default()
+        },
+        ..plain.clone()
+    };
+    let n = observation_size(&residual.observation);
+    assert_eq!(n, observation_size(&plain.observation) + 2);
+    let new_env = |config: &EnvConfig| {
+        VecEnv::new(suite.clone(), EnvPlanner::log_replay(), 1, config.clone()).unwrap()
+    };
+    let (lqr_egos, _) = drive_with_lqr(&mut new_env(&plain));
+
+    for u in [[0.0f32, 0.0], [0.5, -0.25]] {
+        let mut env = new_env(&residual);
+        let mut reference = new_env(&plain);
+        reference.reset(0).unwrap();
+        let mut lqr = LqrTracker::default();
+        let mut obs = env.reset(0).unwrap().obs.to_vec();
+        let mut egos = vec![*env.episode(0).ego()];
+        loop {
+            let ep = env.episode(0);
+            let (now, next) = ep.step_times(&suite[0]);
+            let c = lqr.track(now, next, ep.ego(), ep.trajectory()).unwrap();
+            assert_eq!(obs[n - 2..], [c.accel as f32, c.steering_rate as f32]);
+            let v = env.step(&u).unwrap();
+            let done = v.terminated[0] || v.truncated[0];
+            obs = v.obs.to_vec();
+            let command = Command::new(
+                c.accel + f64::from(u[0]) * 1.0,
+                c.steering_rate + f64::from(u[1]) * 0.2,
+            );
+            reference.step_commands(&[command]).unwrap();
+            egos.push(*env.episode(0).ego());
+            assert_eq!(reference.episode(0).ego(), env.episode(0).ego());
+            if done {
+                break;
+            }
+        }
+        if u == [0.0, 0.0] {
+            assert_eq!(egos, lqr_egos);
+        } else {
+            // the residual moved the ego: 0.5 m/s^2 more than LQR for the whole run
+            let (a, b) = (egos.last().unwrap(), lqr_egos.last().unwrap());
+            assert!((a.x - b.x).hypot(a.y - b.y) > 1.0, "{a:?} {b:?}");
+        }
     }
 }
 

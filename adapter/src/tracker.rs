@@ -4,7 +4,8 @@
 //! The tracker builds exactly the observation the training env built (the same function,
 //! [`tracking_observation`], from the same state, plan, time and previous action), takes
 //! the policy's mean action, clipped to [-1, 1], and scales it with the env's action
-//! scales. The env configuration comes from the checkpoint's metadata (`env_config`,
+//! scales; with `action.residual_lqr` it adds the command to LQR's, which it computes as the
+//! env does (nuPlan's LQR, default parameters, the same state and plan). The env configuration comes from the checkpoint's metadata (`env_config`,
 //! written by `gapsim train-adapter`), so a checkpoint cannot be driven with another
 //! observation layout or other action scales.
 
@@ -13,7 +14,7 @@ use crate::{AdapterError, InferencePolicy};
 use gapsim_env::dynamics::Command;
 use gapsim_env::rl::{observation_layout, tracking_observation, EnvConfig};
 use gapsim_env::state::EgoState;
-use gapsim_env::tracker::{TrackError, Tracker};
+use gapsim_env::tracker::{LqrTracker, TrackError, Tracker};
 use gapsim_env::trajectory::Trajectory;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -101,6 +102,8 @@ impl AdapterCheckpoint {
             action: [0.0; 2],
             prev: [0.0; 2],
             plans: PlanPair::default(),
+            lqr: (self.env.action.residual_lqr || self.env.observation.lqr_command)
+                .then(LqrTracker::default),
         })
     }
 }
@@ -115,6 +118,8 @@ pub struct RlAdapter {
     /// The last plan seen (its revision), and the one before it, for a layout with
     /// `previous_plan`.
     plans: PlanPair,
+    /// LQR, for `action.residual_lqr` or `observation.lqr_command`.
+    lqr: Option<LqrTracker>,
 }
 
 /// The last two distinct plans a tracker was given (told apart by their revision).
@@ -168,10 +173,14 @@ impl Tracker for RlAdapter {
     fn track(
         &mut self,
         current_us: i64,
-        _next_us: i64,
+        next_us: i64,
         state: &EgoState,
         trajectory: &Trajectory,
     ) -> Result<Command, TrackError> {
+        let base = match self.lqr.as_mut() {
+            Some(lqr) => lqr.track(current_us, next_us, state, trajectory)?,
+            None => Command::default(),
+        };
         let previous = if self.env.observation.previous_plan {
             self.plans.see(trajectory)
         } else {
@@ -184,6 +193,7 @@ impl Tracker for RlAdapter {
             previous,
             current_us,
             self.prev,
+            [base.accel, base.steering_rate],
             &mut self.obs,
         )
         .map_err(|e| Self::fail(e.to_string()))?;
@@ -193,9 +203,14 @@ impl Tracker for RlAdapter {
         let u = [f64::from(self.action[0]), f64::from(self.action[1])];
         self.prev = u;
         let a = &self.env.action;
-        Ok(Command::new(
-            u[0] * a.accel_scale,
-            u[1] * a.steering_rate_scale,
-        ))
+        let command = Command::new(u[0] * a.accel_scale, u[1] * a.steering_rate_scale);
+        Ok(if a.residual_lqr {
+            Command::new(
+                base.accel + command.accel,
+                base.steering_rate + command.steering_rate,
+            )
+        } else {
+            command
+        })
     }
 }

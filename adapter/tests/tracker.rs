@@ -103,6 +103,17 @@ fn an_adapter_that_sees_the_previous_plan_drives_as_in_the_env() {
     the_adapter_drives_as_in_the_env(config, true);
 }
 
+#[test]
+fn a_residual_adapter_that_sees_lqr_drives_as_in_the_env() {
+    let mut config = training_config();
+    config.action.residual_lqr = true;
+    config.action.accel_scale = 1.0;
+    config.action.steering_rate_scale = 0.2;
+    config.observation.lqr_command = true;
+    config.observation.previous_plan = true;
+    the_adapter_drives_as_in_the_env(config, true);
+}
+
 /// Trains on one scenario under `config`, then drives it with the policy in the env and
 /// with the checkpoint in `simulate` (behind log replay, or the wobbly one): the same egos.
 fn the_adapter_drives_as_in_the_env(config: EnvConfig, wobbly: bool) {

@@ -18,6 +18,11 @@ pub struct ActionConfig {
     pub accel_scale: f64,
     /// Steering rate at action 1 [rad/s].
     pub steering_rate_scale: f64,
+    /// A residual policy: the command is nuPlan's LQR command for the observed plan (default
+    /// parameters, from the same state and plan) plus the scaled action, so that action 0
+    /// drives exactly as LQR does. Left out of the configuration's JSON when off.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub residual_lqr: bool,
 }
 
 impl Default for ActionConfig {
@@ -25,6 +30,7 @@ impl Default for ActionConfig {
         Self {
             accel_scale: 5.0,
             steering_rate_scale: 1.0,
+            residual_lqr: false,
         }
     }
 }
@@ -48,6 +54,11 @@ pub struct ObservationConfig {
     /// earlier checkpoints stay valid.
     #[serde(skip_serializing_if = "std::ops::Not::not")]
     pub previous_plan: bool,
+    /// Also observe nuPlan's LQR command for the plan from the current state (acceleration
+    /// [m/s^2], steering rate [rad/s]; default LQR parameters). Left out of the layout's
+    /// name when off.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub lqr_command: bool,
 }
 
 impl Default for ObservationConfig {
@@ -61,6 +72,7 @@ impl Default for ObservationConfig {
             lane_points: 0,
             lane_spacing_m: 2.0,
             previous_plan: false,
+            lqr_command: false,
         }
     }
 }

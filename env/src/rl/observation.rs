@@ -10,6 +10,8 @@
 //! - the ego: longitudinal speed [m/s], acceleration [m/s^2], steering angle [rad], yaw
 //!   rate [rad/s];
 //! - the previous action (normalised, 0 at an episode's start);
+//! - with `lqr_command`: nuPlan's LQR command for the plan from the current state,
+//!   acceleration [m/s^2] and steering rate [rad/s];
 //! - `agents` nearest agents within `agent_radius_m`, nearest first: `x, y`, `cos, sin` of
 //!   the relative heading, `vx, vy` (ego frame) [m/s], length, width [m], `1` (present);
 //!   absent slots are all 0;
@@ -28,6 +30,7 @@ pub const OBSERVATION_VERSION: &str = "gapsim-obs/1";
 const PLAN_FEATURES: usize = 5;
 const EGO_FEATURES: usize = 4;
 const ACTION_FEATURES: usize = 2;
+const COMMAND_FEATURES: usize = 2;
 const AGENT_FEATURES: usize = 9;
 const LANE_FEATURES: usize = 3;
 const MAX_AGENTS: usize = 64;
@@ -38,6 +41,11 @@ pub fn observation_size(config: &ObservationConfig) -> usize {
     plans * config.plan_times_s.len() * PLAN_FEATURES
         + EGO_FEATURES
         + ACTION_FEATURES
+        + if config.lqr_command {
+            COMMAND_FEATURES
+        } else {
+            0
+        }
         + config.agents * AGENT_FEATURES
         + config.lane_points * LANE_FEATURES
 }
@@ -56,7 +64,8 @@ pub fn observation_layout(config: &ObservationConfig) -> String {
 /// `Tracker` interface gives): the layout must have no agents and no lane points.
 /// `prev_action` is the previous normalised action (0 at an episode's start); `previous`
 /// the previous plan (read only by a layout with `previous_plan`; `None` at an episode's
-/// first step).
+/// first step); `lqr_command` LQR's command for this state and plan (acceleration,
+/// steering rate; read only by a layout with `lqr_command`).
 #[allow(clippy::too_many_arguments)]
 pub fn tracking_observation(
     config: &ObservationConfig,
@@ -65,6 +74,7 @@ pub fn tracking_observation(
     previous: Option<&Trajectory>,
     now_us: i64,
     prev_action: [f64; 2],
+    lqr_command: [f64; 2],
     out: &mut [f32],
 ) -> Result<(), RlError> {
     if config.agents > 0 || config.lane_points > 0 {
@@ -94,6 +104,7 @@ pub fn tracking_observation(
         previous_plan: previous.map(PlanView::Trajectory),
         now_us,
         prev_action,
+        lqr_command,
     };
     write_observation(config, &input, plan_offsets_us(config), out);
     Ok(())
@@ -120,6 +131,8 @@ pub(crate) struct ObservationInput<'a> {
     pub previous_plan: Option<PlanView<'a>>,
     pub now_us: i64,
     pub prev_action: [f64; 2],
+    /// LQR's command for the ego and the plan (written only with `lqr_command`).
+    pub lqr_command: [f64; 2],
 }
 
 /// Writes the observation row for `input` into `out` (`observation_size(config)` long);
@@ -147,6 +160,9 @@ pub(crate) fn write_observation(
     }
     w.push(&[ego.vx, ego.ax, ego.steering_angle, ego.yaw_rate]);
     w.push(&input.prev_action);
+    if config.lqr_command {
+        w.push(&input.lqr_command);
+    }
     if config.agents > 0 {
         write_agents(config, input, &frame, &mut w);
     }

@@ -15,6 +15,7 @@ use crate::planner::{BatchPlanner, LogReplay, Planner, PlannerInput};
 use crate::scenario::{AgentKind, Scenario};
 use crate::sim::{Episode, SharedLog, SimError, SimMode};
 use crate::state::{us_to_s, EgoState};
+use crate::tracker::{LqrTracker, TrackError, Tracker};
 use crate::trajectory::{PlanView, Trajectory};
 use crate::vehicle::VehicleParameters;
 use rand::{RngExt, SeedableRng};
@@ -166,6 +167,9 @@ struct Slot {
     previous: Trajectory,
     /// Whether `previous` holds this episode's previous plan.
     has_previous: bool,
+    /// LQR's command for the current state and plan (with `action.residual_lqr` or
+    /// `observation.lqr_command`).
+    base: Option<Box<BaseCommand>>,
     actuator: Actuator,
     rng: ChaCha8Rng,
     scenario: usize,
@@ -213,6 +217,8 @@ impl Slot {
             previous: plan_buffer(),
             clean: plan_buffer(),
             has_previous: false,
+            base: (config.action.residual_lqr || config.observation.lqr_command)
+                .then(|| Box::new(BaseCommand::new())),
             actuator: Actuator::new(config.actuator).map_err(|e| RlError::Config {
                 field: "actuator",
                 problem: e.to_string(),
@@ -317,6 +323,7 @@ impl Slot {
                     .plan_windowed(scenario, planner.as_mut())
                     .map_err(|e| e.to_string())?;
                 self.add_plan_noise(sh).map_err(|e| e.to_string())?;
+                self.refresh_base(sh).map_err(|e| e.to_string())?;
                 self.awaiting_plan = false;
             }
             None => self.awaiting_plan = true,
@@ -371,9 +378,11 @@ impl Slot {
                 let planned = self
                     .episode
                     .plan_windowed(scenario, planner.as_mut())
-                    .and_then(|()| self.add_plan_noise(sh));
+                    .and_then(|()| self.add_plan_noise(sh))
+                    .map_err(|e| e.to_string())
+                    .and_then(|()| self.refresh_base(sh).map_err(|e| e.to_string()));
                 if let Err(e) = planned {
-                    done = Some((DoneReason::Failure, Some(e.to_string())));
+                    done = Some((DoneReason::Failure, Some(e)));
                 }
             } else {
                 self.awaiting_plan = true;
@@ -502,6 +511,34 @@ impl Slot {
         done
     }
 
+    /// Computes LQR's command for the current state and plan (a no-op without
+    /// `action.residual_lqr` and `observation.lqr_command`). A log-replay plan is copied
+    /// into the command's own buffer (no allocation once warm).
+    fn refresh_base(&mut self, sh: &Shared) -> Result<(), TrackError> {
+        let Some(base) = self.base.as_deref_mut() else {
+            return Ok(());
+        };
+        let scenario = &sh.scenarios[self.scenario];
+        let (now, next) = self.episode.step_times(scenario);
+        let plan = match self.episode.plan_view() {
+            PlanView::Trajectory(t) => t,
+            PlanView::Window(_) => {
+                base.plan.assign(self.episode.plan_states(scenario))?;
+                &base.plan
+            }
+        };
+        base.command = base.lqr.track(now, next, self.episode.ego(), plan)?;
+        Ok(())
+    }
+
+    /// LQR's command as [`refresh_base`](Self::refresh_base) last computed it (zero
+    /// without one).
+    fn base_command(&self) -> Command {
+        self.base
+            .as_ref()
+            .map_or_else(Command::default, |b| b.command)
+    }
+
     /// Perturbs the plan just accepted by the configured plan noise (a no-op without).
     fn add_plan_noise(&mut self, sh: &Shared) -> Result<(), SimError> {
         let Some(noise) = sh.config.plan_noise else {
@@ -536,9 +573,32 @@ impl Slot {
                 .then_some(PlanView::Trajectory(&self.previous)),
             now_us: self.episode.now_us(scenario),
             prev_action: self.prev_action,
+            lqr_command: {
+                let c = self.base_command();
+                [c.accel, c.steering_rate]
+            },
         };
         let offsets = sh.plan_offsets_us.iter().copied();
         write_observation(&sh.config.observation, &input, offsets, out);
+    }
+}
+
+/// LQR's command for an episode's current state and plan, with the tracker (its fit is
+/// reused while the plan is the same) and the buffer a log-replay plan is copied into.
+#[derive(Debug)]
+struct BaseCommand {
+    lqr: LqrTracker,
+    plan: Trajectory,
+    command: Command,
+}
+
+impl BaseCommand {
+    fn new() -> Self {
+        Self {
+            lqr: LqrTracker::default(),
+            plan: plan_buffer(),
+            command: Command::default(),
+        }
     }
 }
 
@@ -1002,6 +1062,8 @@ fn plan_batch(
         slot.episode
             .accept_plan(scenario)
             .and_then(|()| slot.add_plan_noise(sh))
+            .map_err(|e| e.to_string())
+            .and_then(|()| slot.refresh_base(sh).map_err(|e| e.to_string()))
             .map_err(|e| RlError::Planner {
                 reason: format!("env {i}: {e}"),
             })?;
@@ -1067,10 +1129,15 @@ impl VectorEnv for VecEnv {
                 f64::from(row[0]).clamp(-1.0, 1.0),
                 f64::from(row[1]).clamp(-1.0, 1.0),
             ];
-            *slot = (
-                Command::new(u[0] * a.accel_scale, u[1] * a.steering_rate_scale),
-                u,
-            );
+            let mut command = Command::new(u[0] * a.accel_scale, u[1] * a.steering_rate_scale);
+            if a.residual_lqr {
+                let base = self.slots[env].base_command();
+                command = Command::new(
+                    base.accel + command.accel,
+                    base.steering_rate + command.steering_rate,
+                );
+            }
+            *slot = (command, u);
         }
         self.checked_step()
     }
