@@ -19,6 +19,78 @@ fn every_type_generates_and_meets_its_criteria() {
     }
 }
 
+/// The tagger measures what each type's criteria name (so that the generator's acceptance,
+/// which calls it, means something): every generated type is tagged as its type, and the
+/// same log with its event taken out (the lead removed, the speed or turn flattened, the
+/// area re-kinded, the light removed) is not.
+#[test]
+fn the_tagger_rejects_each_log_with_its_event_taken_out() {
+    use gapsim::env::map::AreaKind;
+    use gapsim::env::scenario::AgentKind;
+    type Edit = fn(&mut Scenario);
+    let cases: [(ScenarioType, Edit); 14] = [
+        (ScenarioType::HighMagnitudeSpeed, |s| {
+            s.ego.iter_mut().for_each(|e| e.vx = e.vx.min(8.5))
+        }),
+        (ScenarioType::LowMagnitudeSpeed, |s| {
+            s.ego.iter_mut().for_each(|e| e.vx = 2.0)
+        }),
+        (ScenarioType::HighLateralAcceleration, |s| {
+            s.ego.iter_mut().for_each(|e| e.yaw_rate = 0.0)
+        }),
+        (ScenarioType::ChangingLane, |s| {
+            edit_map(s, |d| {
+                d.lanes.iter_mut().for_each(|l| {
+                    l.left_neighbor = None;
+                    l.right_neighbor = None;
+                })
+            })
+        }),
+        (ScenarioType::StartingLeftTurn, |s| {
+            let h = s.ego[0].heading;
+            s.ego.iter_mut().for_each(|e| e.heading = h)
+        }),
+        (ScenarioType::StartingRightTurn, |s| {
+            let h = s.ego[0].heading;
+            s.ego.iter_mut().for_each(|e| e.heading = h)
+        }),
+        (
+            ScenarioType::StartingStraightTrafficLightIntersectionTraversal,
+            |s| s.traffic_lights.clear(),
+        ),
+        (ScenarioType::StoppingWithLead, |s| s.agents.clear()),
+        (ScenarioType::FollowingLaneWithLead, |s| s.agents.clear()),
+        // seven moving vehicles are needed within 8 m: six are left
+        (ScenarioType::NearMultipleVehicles, |s| s.agents.truncate(6)),
+        (ScenarioType::TraversingPickupDropoff, |s| {
+            edit_map(s, |d| {
+                d.drivable
+                    .iter_mut()
+                    .filter(|a| a.kind == AreaKind::PickupDropoff)
+                    .for_each(|a| a.kind = AreaKind::CarPark)
+            })
+        }),
+        (ScenarioType::BehindLongVehicle, |s| {
+            s.agents.iter_mut().for_each(|a| a.length = a.length.min(7.5))
+        }),
+        (ScenarioType::WaitingForPedestrianToCross, |s| {
+            s.agents.retain(|a| a.kind != AgentKind::Pedestrian)
+        }),
+        (ScenarioType::StationaryInTraffic, |s| {
+            s.ego.iter_mut().for_each(|e| e.vx = 0.2)
+        }),
+    ];
+    for t in ScenarioType::ALL {
+        assert!(cases.iter().any(|c| c.0 == t), "no case for {}", t.name());
+    }
+    for (i, (t, edit)) in cases.into_iter().enumerate() {
+        let mut s = generate(t, 2000 + i as u64).unwrap();
+        assert!(tag::matches(&s, t), "{}: the generated log", t.name());
+        edit(&mut s);
+        assert!(!tag::matches(&s, t), "{}: tagged without its event", t.name());
+    }
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(28))]
 
