@@ -71,7 +71,9 @@ fn the_tagger_rejects_each_log_with_its_event_taken_out() {
             })
         }),
         (ScenarioType::BehindLongVehicle, |s| {
-            s.agents.iter_mut().for_each(|a| a.length = a.length.min(7.5))
+            s.agents
+                .iter_mut()
+                .for_each(|a| a.length = a.length.min(7.5))
         }),
         (ScenarioType::WaitingForPedestrianToCross, |s| {
             s.agents.retain(|a| a.kind != AgentKind::Pedestrian)
@@ -87,7 +89,11 @@ fn the_tagger_rejects_each_log_with_its_event_taken_out() {
         let mut s = generate(t, 2000 + i as u64).unwrap();
         assert!(tag::matches(&s, t), "{}: the generated log", t.name());
         edit(&mut s);
-        assert!(!tag::matches(&s, t), "{}: tagged without its event", t.name());
+        assert!(
+            !tag::matches(&s, t),
+            "{}: tagged without its event",
+            t.name()
+        );
     }
 }
 

@@ -3,10 +3,13 @@
 //! ego log replays through the kinematic model with perfect tracking, parallel lanes share
 //! roadblocks, and bad files get errors naming the field.
 
+use gapsim::env::dynamics::{ActuatorConfig, VehicleModel};
 use gapsim::env::map::{LaneKind, RoadblockKind};
+use gapsim::env::planner::LogReplay;
 use gapsim::env::scenario::womd::import_womd;
 use gapsim::env::scenario::{load_scenario, load_suite, save_scenario_json, save_suite, Suite};
-use gapsim::env::tracker::{Controller, PerfectTracking};
+use gapsim::env::sim::{simulate, SimMode};
+use gapsim::env::tracker::{Controller, ControllerKind, PerfectTracking};
 use gapsim::env::trajectory::Trajectory;
 use serde_json::Value;
 use std::path::PathBuf;
@@ -37,7 +40,8 @@ fn fixture_imports_with_the_sdc_as_ego() {
     // 91 frames at 10 Hz, current frame 10.
     assert_eq!(s.frames(), 91);
     assert_eq!(s.history_frames, 10);
-    assert_eq!(s.iterations, 80);
+    // 91 frames: 10 of history, 77 iterations, 0.4 s of log beyond the last one
+    assert_eq!(s.iterations, 77);
     // 25 objects: the SDC is the ego, the other 24 are agents (23 vehicles, 2 pedestrians in all).
     assert_eq!(s.agents.len(), 24);
     let [veh, ped, _, _] = s.agent_counts();
@@ -165,6 +169,37 @@ fn ego_log_replays_with_perfect_tracking() {
         state = ctrl.step(now, now + s.dt_us, &state, &traj).unwrap();
         let logged = s.ego[f + 1];
         assert!((state.x - logged.x).abs() < 1e-9 && (state.y - logged.y).abs() < 1e-9);
+    }
+}
+
+/// The log-replay plan shortens towards the end of a WOMD log; the last one still reaches
+/// the iLQR tracker's third pose, so every tracker runs the fixture to its last iteration.
+#[test]
+fn every_tracker_runs_the_fixture_to_its_last_iteration() {
+    let s = import_womd(&fixture()).unwrap();
+    for kind in [
+        ControllerKind::Perfect,
+        ControllerKind::Lqr,
+        ControllerKind::Ilqr,
+    ] {
+        let mut controller = kind
+            .build(VehicleModel::default(), ActuatorConfig::default())
+            .unwrap();
+        let h = simulate(
+            &s,
+            &mut LogReplay,
+            controller.as_mut(),
+            SimMode::ClosedLoopNonReactive,
+        )
+        .unwrap_or_else(|e| panic!("{kind:?}: {e}"));
+        assert_eq!(h.ego.len(), s.iterations + 1, "{kind:?}");
+        // it drove the logged route: within 2 m of the log at the end
+        let (end, logged) = (
+            h.ego.last().unwrap(),
+            s.ego[s.history_frames + s.iterations],
+        );
+        let off = (end.x - logged.x).hypot(end.y - logged.y);
+        assert!(off < 2.0, "{kind:?}: {off} m from the log at the end");
     }
 }
 

@@ -209,6 +209,44 @@ fn the_adapter_drives_as_in_the_env(config: EnvConfig, wobbly: bool) {
     assert!(off.fold(0.0, f64::max) > 0.01);
 }
 
+/// A real Waymo log (`../shared/womd_dev/test.json`) runs to its last iteration behind the
+/// adapter, plain and residual, though its log-replay plans shorten towards the end.
+#[test]
+fn the_adapter_runs_a_womd_log_to_its_last_iteration() {
+    let fixture = std::env::var_os("GAPSIM_SHARED")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared"))
+        .join("womd_dev/test.json");
+    assert!(fixture.is_file(), "{} not found", fixture.display());
+    let womd = gapsim_env::scenario::womd::import_womd(&fixture).unwrap();
+    let scenarios: Arc<[Scenario]> =
+        vec![generate(ScenarioType::FollowingLaneWithLead, 5).unwrap()].into();
+    let dir = tempfile::tempdir().unwrap();
+    for residual in [false, true] {
+        let mut config = training_config();
+        config.action.residual_lqr = residual;
+        config.observation.lqr_command = residual;
+        let path = dir.path().join(format!("adapter-{residual}.safetensors"));
+        trained(
+            &scenarios,
+            &config,
+            &path,
+            serde_json::json!({ ENV_CONFIG_KEY: config }),
+        );
+        let checkpoint = AdapterCheckpoint::load(&path).unwrap();
+        let mut controller =
+            TwoStageController::new(checkpoint.tracker().unwrap(), KinematicBicycle::default());
+        let h = simulate(
+            &womd,
+            &mut LogReplay,
+            &mut controller,
+            SimMode::ClosedLoopNonReactive,
+        )
+        .unwrap_or_else(|e| panic!("residual {residual}: {e}"));
+        assert_eq!(h.ego.len(), womd.iterations + 1, "residual {residual}");
+    }
+}
+
 #[test]
 fn checkpoints_that_cannot_drive_are_refused() {
     let scenarios: Arc<[Scenario]> =

@@ -306,7 +306,7 @@ fn import_info_and_render_the_womd_fixture() {
         .unwrap();
     let text = String::from_utf8_lossy(&info.stdout);
     assert!(
-        text.contains("80 iterations") && text.contains("22 vehicles, 2 pedestrians"),
+        text.contains("77 iterations") && text.contains("22 vehicles, 2 pedestrians"),
         "{text}"
     );
     let png = d.join("frame.png");

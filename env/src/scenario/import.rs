@@ -10,6 +10,14 @@ use crate::state::EgoState;
 use crate::vehicle::VehicleParameters;
 use std::collections::{BTreeMap, HashMap};
 
+/// Frames of log an imported scenario keeps beyond its last iteration: the last plan of a
+/// log-replay planner must still reach the iLQR tracker's third reference pose (2 x 0.2 s
+/// ahead; nuPlan's fit needs two displacements and raises on fewer), so that perfect
+/// tracking, LQR, iLQR and the adapter all run an imported scenario to its last iteration.
+pub(crate) fn future_frames() -> usize {
+    (2.0 * crate::tracker::IlqrParams::default().discretization_time / 0.1).round() as usize
+}
+
 /// One logged track at 10 Hz: box-centre positions, global-frame velocities, headings and
 /// validity, one entry per frame.
 pub(crate) struct LoggedTrack<'a> {

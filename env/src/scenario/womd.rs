@@ -7,7 +7,8 @@
 //! (lane id -> `{"state": [T]}`, Waymo signal names or codes; often empty) and
 //! `metadata.sdc_track_index`. Invalid samples hold -10000. WOMD logs are 9.1 s at 10 Hz
 //! with the current frame at index 10, so imported scenarios have 10 history frames and
-//! 80 iterations.
+//! 77 iterations: the last 0.4 s of log stay beyond the last iteration, so that its
+//! log-replay plan still reaches the iLQR tracker's third pose (as ScenarioNet imports do).
 //!
 //! The file has no lane connectivity, widths, intersections or speed limits; gapsim infers
 //! what it needs and approximates the rest (see `docs/womd-import.md`):
@@ -29,8 +30,8 @@
 //!   acceleration and steering angle by finite differences of the log.
 
 use super::import::{
-    add_stop_line, dedup, ego_log, group_roadblocks, infer_successors, infer_width, neighbor_pairs,
-    route_of, LoggedTrack,
+    add_stop_line, dedup, ego_log, future_frames, group_roadblocks, infer_successors, infer_width,
+    neighbor_pairs, route_of, LoggedTrack,
 };
 use super::{
     AgentKind, AgentState, AgentTrack, LightState, Metadata, Scenario, TrafficLightTrack,
@@ -318,11 +319,12 @@ pub fn import_womd(path: &Path) -> Result<Scenario, ImportError> {
             ))
         }
     };
-    if first > CURRENT_FRAME || last <= CURRENT_FRAME {
+    let future = future_frames();
+    if first > CURRENT_FRAME || last <= CURRENT_FRAME + future {
         return Err(r.err(
             format!("objects[{sdc}].valid"),
             format!(
-                "the SDC (ego) must be valid at the current frame {CURRENT_FRAME} and after it (valid frames {first}..={last})"
+                "the SDC (ego) must be valid at the current frame {CURRENT_FRAME} and more than {future} frames after it (valid frames {first}..={last})"
             ),
         ));
     }
@@ -367,7 +369,7 @@ pub fn import_womd(path: &Path) -> Result<Scenario, ImportError> {
         .collect();
     let route = route_of(&map, &ego);
     let history_frames = CURRENT_FRAME - first;
-    let iterations = ego.len() - 1 - history_frames;
+    let iterations = ego.len() - history_frames - future;
     let name = root
         .get("scenario_id")
         .and_then(Value::as_str)

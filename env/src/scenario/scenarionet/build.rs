@@ -22,12 +22,11 @@ use super::{read_pickle, ImportError, Imported, IMPORTER_VERSION};
 use crate::geometry::{wrap_angle, Point};
 use crate::map::{Map, TrafficLight};
 use crate::scenario::generate::{tag, HISTORY_FRAMES};
-use crate::scenario::import::{ego_log, route_of, stop_line_across, LoggedTrack};
+use crate::scenario::import::{ego_log, future_frames, route_of, stop_line_across, LoggedTrack};
 use crate::scenario::{
     AgentKind, AgentState, AgentTrack, LightState, Metadata, Scenario, ScenarioType,
     TrafficLightTrack, SCENARIO_FORMAT,
 };
-use crate::tracker::IlqrParams;
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -472,8 +471,7 @@ pub(crate) fn import_value(root: &Value, path: &Path) -> Result<Imported, Import
         }
         None => None,
     };
-    // The last plan must reach the iLQR tracker's third pose (2 x 0.2 s ahead).
-    let future = (2.0 * IlqrParams::default().discretization_time / 0.1).round() as usize;
+    let future = future_frames();
     if span < future + 2 {
         return Err(field_err(
             path,
