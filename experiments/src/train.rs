@@ -399,9 +399,11 @@ pub fn train(args: TrainArgs) -> Result<ExitCode> {
         .progress_chars("=> "),
     );
     bar.set_position(trainer.global_step());
+    // the log before the checkpoint: a run killed between the two writes resumes from the
+    // older checkpoint and drops the log's newer rows, so no row is lost
     let save = |trainer: &Trainer, log: &str| -> Result<()> {
-        trainer.save(&ckpt, &layout, &meta)?;
         write_atomic_bytes(&log_path, log.as_bytes())?;
+        trainer.save(&ckpt, &layout, &meta)?;
         learning_curve(log, &curve_path)
     };
     let mut this_run = 0;

@@ -2,7 +2,8 @@
 
 use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
 
 fn gapsim() -> Command {
     Command::new(env!("CARGO_BIN_EXE_gapsim"))
@@ -571,6 +572,94 @@ fn log_without_timings(path: &Path) -> Vec<String> {
         .collect()
 }
 
+/// Runs `command`, and as soon as `progress` (a file the run rewrites as it goes) holds more
+/// than `lines` lines, kills it with SIGKILL; it must still be running then.
+fn kill_when(mut command: Command, progress: &Path, lines: usize) {
+    let mut child = command
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            panic!("the run ended ({status}) before it could be killed");
+        }
+        let n = std::fs::read_to_string(progress).map_or(0, |t| t.lines().count());
+        if n > lines {
+            break;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(600),
+            "{} never grew past {lines} lines",
+            progress.display()
+        );
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    child.kill().unwrap(); // SIGKILL
+    let status = child.wait().unwrap();
+    assert!(!status.success(), "killed, yet {status}");
+}
+
+/// `train-adapter` killed with SIGKILL mid-run (checkpointing after every update, so that
+/// the kill falls into a checkpoint write or between two) resumes with `--resume` to the
+/// checkpoint and the log of the uninterrupted run.
+#[test]
+fn train_adapter_killed_with_sigkill_resumes_to_the_uninterrupted_run() {
+    let d = scratch_dir("train-kill");
+    let scenario = womd_scenario(&d);
+    let ppo = write(
+        &d,
+        "ppo.json",
+        r#"{"num_steps": 64, "num_minibatches": 2, "update_epochs": 2, "hidden": [16, 16]}"#,
+    );
+    let command = |out: &str, resume: bool| {
+        let mut c = gapsim();
+        c.arg("train-adapter")
+            .arg("--suite")
+            .arg(&scenario)
+            .args([
+                "--steps",
+                "12288",
+                "--num-envs",
+                "4",
+                "--checkpoint-every",
+                "1",
+            ])
+            .arg("--ppo")
+            .arg(&ppo)
+            .arg("--out")
+            .arg(d.join(out));
+        if resume {
+            c.arg("--resume");
+        }
+        c
+    };
+    let straight = command("straight", false).output().unwrap();
+    assert!(
+        straight.status.success(),
+        "{}",
+        String::from_utf8_lossy(&straight.stderr)
+    );
+    // killed once the 4th of 48 updates is logged
+    kill_when(command("killed", false), &d.join("killed/log.csv"), 4);
+    let rest = command("killed", true).output().unwrap();
+    assert!(
+        rest.status.success(),
+        "{}",
+        String::from_utf8_lossy(&rest.stderr)
+    );
+    let (a, b) = (d.join("straight"), d.join("killed"));
+    assert_eq!(
+        std::fs::read(a.join("checkpoint.safetensors")).unwrap(),
+        std::fs::read(b.join("checkpoint.safetensors")).unwrap(),
+        "the resumed checkpoint differs from the uninterrupted one"
+    );
+    let log = log_without_timings(&a.join("log.csv"));
+    assert_eq!(log.len(), 1 + 48, "header + 48 updates");
+    assert_eq!(log, log_without_timings(&b.join("log.csv")));
+}
+
 #[test]
 fn train_adapter_resumes_to_the_uninterrupted_run_and_drives_as_a_tracker() {
     let d = scratch_dir("train");
@@ -668,6 +757,82 @@ fn train_adapter_resumes_to_the_uninterrupted_run_and_drives_as_a_tracker() {
         let err = String::from_utf8_lossy(&bad.stderr);
         assert!(err.contains(message) && !err.contains("panicked"), "{err}");
     }
+}
+
+/// `train-planner` killed with SIGKILL mid-run (a checkpoint after every epoch) resumes with
+/// `--resume` to the uninterrupted run: the same log (less timings) and the same plans.
+#[test]
+fn train_planner_killed_with_sigkill_resumes_to_the_uninterrupted_run() {
+    let d = scratch_dir("train-planner-kill");
+    let scenario = womd_scenario(&d);
+    let config = write(
+        &d,
+        "plantf.json",
+        r#"{"model": {"dim": 16, "encoder_depth": 1, "num_heads": 2, "num_modes": 2},
+            "epochs": 12, "batch_size": 4, "sample_every": 3, "val_fraction": 0.0}"#,
+    );
+    let command = |out: &str, resume: bool| {
+        let mut c = gapsim();
+        c.arg("train-planner")
+            .arg("--suite")
+            .arg(&scenario)
+            .arg("--config")
+            .arg(&config)
+            .args(["--torch-threads", "1", "--out"])
+            .arg(d.join(out));
+        if resume {
+            c.arg("--resume");
+        }
+        c
+    };
+    let straight = command("straight", false).output().unwrap();
+    assert!(
+        straight.status.success(),
+        "{}",
+        String::from_utf8_lossy(&straight.stderr)
+    );
+    // killed once the 3rd of 12 epochs is logged
+    kill_when(command("killed", false), &d.join("killed/log.csv"), 3);
+    let rest = command("killed", true).output().unwrap();
+    assert!(
+        rest.status.success(),
+        "{}",
+        String::from_utf8_lossy(&rest.stderr)
+    );
+    let epoch_log = |dir: &str| {
+        let text = std::fs::read_to_string(d.join(dir).join("log.csv")).unwrap();
+        let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+        let keep: Vec<usize> = (0..header.len())
+            .filter(|&i| !header[i].ends_with("_s") && !header[i].contains("per_s"))
+            .collect();
+        text.lines()
+            .map(|l| {
+                let cells: Vec<&str> = l.split(',').collect();
+                keep.iter().map(|&i| cells[i]).collect::<Vec<_>>().join(",")
+            })
+            .collect::<Vec<_>>()
+    };
+    let log = epoch_log("straight");
+    assert_eq!(log.len(), 1 + 12, "header + 12 epochs: {log:?}");
+    assert_eq!(log, epoch_log("killed"));
+    let plan = |dir: &str| {
+        let out = d.join(format!("sim-{dir}"));
+        let o = gapsim()
+            .args(["simulate", "--suite"])
+            .arg(&scenario)
+            .arg("--planner")
+            .arg(format!(
+                "plantf:{}",
+                d.join(dir).join("checkpoint.safetensors").display()
+            ))
+            .args(["--tracker", "perfect", "--out"])
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        std::fs::read_to_string(out.join("scenarios.csv")).unwrap()
+    };
+    assert_eq!(plan("straight"), plan("killed"));
 }
 
 /// `train-planner` on one scenario with a tiny PlanTF, resumed; the checkpoint then plans in
