@@ -9,10 +9,12 @@
 mod fit;
 mod ilqr;
 mod lqr;
+mod perfect;
 
 pub use fit::{FitPenalties, ProfileFit};
 pub use ilqr::{IlqrParams, IlqrTracker, IlqrWarmStartParams};
 pub use lqr::{LqrParams, LqrTracker};
+pub use perfect::PerfectTracking;
 
 use crate::dynamics::{
     Actuator, ActuatorConfig, ActuatorError, Command, MotionModel, VehicleModel,
@@ -115,31 +117,6 @@ pub trait Controller: Send {
         state: &EgoState,
         trajectory: &Trajectory,
     ) -> Result<EgoState, TrackError>;
-}
-
-/// nuPlan's perfect tracking: the next state is the trajectory interpolated at the next time.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct PerfectTracking;
-
-impl Controller for PerfectTracking {
-    fn reset(&mut self, _state: &EgoState) {}
-
-    fn step(
-        &mut self,
-        _current_us: i64,
-        next_us: i64,
-        _state: &EgoState,
-        trajectory: &Trajectory,
-    ) -> Result<EgoState, TrackError> {
-        let next = trajectory.state_at(next_us)?;
-        if next.speed() >= 50.0 {
-            return Err(TrackError::TooFast {
-                speed: next.speed(),
-                time_s: next.time_s(),
-            });
-        }
-        Ok(next)
-    }
 }
 
 /// nuPlan's two-stage controller: tracker -> (actuator) -> motion model.
