@@ -7,8 +7,8 @@ use gapsim::env::metrics::closed_loop_score;
 use gapsim::env::planner::{BatchPlanner, LogReplay, PlanError, Planner, PlannerInput};
 use gapsim::env::rl::{
     observation_size, ActionConfig, AutoresetMode, DoneReason, EnvConfig, EnvPlanner, EpisodeOrder,
-    ObservationConfig, Perturbation, PlanNoise, RlError, TerminationConfig, VecEnv, VectorEnv,
-    REWARD_TERMS,
+    ObservationConfig, Perturbation, PlanNoise, RewardWeights, RlError, TerminationConfig,
+    TrackingTarget, VecEnv, VectorEnv, REWARD_TERMS,
 };
 use gapsim::env::scenario::generate::generate;
 use gapsim::env::scenario::{Scenario, ScenarioType};
@@ -165,6 +165,91 @@ fn a_residual_action_is_added_to_the_lqr_command_it_observes() {
             assert!((a.x - b.x).hypot(a.y - b.y) > 1.0, "{a:?} {b:?}");
         }
     }
+}
+
+/// Log replay shifted 0.5 m to the left of the log: plans that are not the expert's path.
+struct ShiftedReplay;
+
+impl Planner for ShiftedReplay {
+    fn name(&self) -> &str {
+        "shifted-log-replay"
+    }
+
+    fn plan(&mut self, input: &PlannerInput, out: &mut Trajectory) -> Result<(), PlanError> {
+        LogReplay.plan(input, out)?;
+        let states: Vec<EgoState> = out
+            .states()
+            .iter()
+            .map(|s| EgoState {
+                x: s.x - 0.5 * s.heading.sin(),
+                y: s.y + 0.5 * s.heading.cos(),
+                ..*s
+            })
+            .collect();
+        out.assign(&states).map_err(|source| PlanError::Trajectory {
+            planner: self.name().to_owned(),
+            source,
+        })
+    }
+}
+
+/// With `reward.tracking_target: expert` the tracking term pays exp(-15 d) for the distance
+/// d to the logged ego at the step's next frame, not to the plan: behind a planner whose
+/// plans run 0.5 m beside the log, the two targets give different terms, each as computed
+/// by hand. The expert target refuses a tracking horizon above 1.
+#[test]
+fn the_expert_target_pays_for_the_distance_to_the_log() {
+    let suite = scenarios(&[(ScenarioType::StartingLeftTurn, 5)]);
+    let shifted =
+        || EnvPlanner::PerEpisode(Arc::new(|_: &Scenario| Box::new(ShiftedReplay) as Box<dyn Planner>));
+    for target in [TrackingTarget::Plan, TrackingTarget::Expert] {
+        let config = EnvConfig {
+            order: EpisodeOrder::Sequential,
+            termination: no_early_termination(),
+            reward: RewardWeights {
+                tracking_target: target,
+                ..RewardWeights::default()
+            },
+            ..EnvConfig::default()
+        };
+        let mut env = VecEnv::new(suite.clone(), shifted(), 1, config).unwrap();
+        env.reset(0).unwrap();
+        let mut sums = [0.0f64; 2];
+        for _ in 0..30 {
+            let ep = env.episode(0);
+            let frame = ep.frame();
+            let (_, next) = ep.step_times(&suite[0]);
+            let plan = ep.trajectory().pose_at(next).unwrap();
+            env.step(&[0.1, 0.02]).unwrap();
+            let ego = *env.episode(0).ego();
+            let log = suite[0].ego[frame + 1];
+            let to_log = (-15.0 * (ego.x - log.x).hypot(ego.y - log.y)).exp();
+            let to_plan = (-15.0 * (ego.x - plan.x).hypot(ego.y - plan.y)).exp();
+            let want = match target {
+                TrackingTarget::Plan => to_plan,
+                TrackingTarget::Expert => to_log,
+            };
+            let got = f64::from(env.reward_terms().unwrap()[0]);
+            assert!((got - want).abs() < 1e-6, "{target:?}: {got} vs {want}");
+            sums[0] += to_log;
+            sums[1] += to_plan;
+        }
+        // the two targets are far apart: 0.5 m is a factor exp(-7.5) in the term
+        assert!((sums[0] - sums[1]).abs() > 1.0, "{sums:?}");
+    }
+    let bad = EnvConfig {
+        reward: RewardWeights {
+            tracking_target: TrackingTarget::Expert,
+            tracking_horizon: 4,
+            ..RewardWeights::default()
+        },
+        ..EnvConfig::default()
+    };
+    let e = VecEnv::new(suite.clone(), EnvPlanner::log_replay(), 1, bad)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("reward.tracking_horizon") && e.contains("expert"), "{e}");
 }
 
 /// Runs `steps` steps of pseudo-random actions and returns everything the env returned.

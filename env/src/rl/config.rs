@@ -77,6 +77,25 @@ impl Default for ObservationConfig {
     }
 }
 
+/// What the reward's tracking term compares the ego with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TrackingTarget {
+    /// The plan's position for the time the step lands on (the paper's).
+    #[default]
+    Plan,
+    /// The logged expert's position at that time: behind a learned planner the adapter is
+    /// paid for driving as the expert drove, from the planner's plans (it still observes
+    /// only the plan and the ego). Needs `reward.tracking_horizon` 1.
+    Expert,
+}
+
+impl TrackingTarget {
+    fn is_plan(&self) -> bool {
+        *self == Self::Plan
+    }
+}
+
 /// The reward's weights and thresholds (the paper's table by default).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -113,6 +132,10 @@ pub struct RewardWeights {
     /// Reward added at a step that terminates the episode (deviation, at-fault collision,
     /// off road; 0 = none, the paper's).
     pub termination: f64,
+    /// What the tracking term (and `termination.max_deviation_m`) measures the distance
+    /// to: the plan (the paper's) or the logged expert. Left out of the JSON when `plan`.
+    #[serde(skip_serializing_if = "TrackingTarget::is_plan")]
+    pub tracking_target: TrackingTarget,
 }
 
 impl Default for RewardWeights {
@@ -131,6 +154,7 @@ impl Default for RewardWeights {
             tracking_horizon: 1,
             comfort: 0.0,
             termination: 0.0,
+            tracking_target: TrackingTarget::Plan,
         }
     }
 }
@@ -375,6 +399,15 @@ impl EnvConfig {
                 "reward.tracking_horizon",
                 format!(
                     "must lie in 1..={MAX_TRACKING_HORIZON} plans, got {}",
+                    r.tracking_horizon
+                ),
+            ));
+        }
+        if r.tracking_target == TrackingTarget::Expert && r.tracking_horizon != 1 {
+            return Err(bad(
+                "reward.tracking_horizon",
+                format!(
+                    "must be 1 with `tracking_target: expert` (the log is one consistent target), got {}",
                     r.tracking_horizon
                 ),
             ));

@@ -18,7 +18,7 @@ mod vec_env;
 
 pub use config::{
     ActionConfig, EnvConfig, EpisodeOrder, ObservationConfig, Perturbation, PlanNoise,
-    RewardWeights, TerminationConfig,
+    RewardWeights, TerminationConfig, TrackingTarget,
 };
 pub use observation::{
     observation_layout, observation_size, tracking_observation, OBSERVATION_VERSION,

@@ -5,8 +5,8 @@
 use super::observation::{plan_offsets_us, write_observation, ObservationInput};
 use super::{
     observation_layout, observation_size, AutoresetMode, DoneReason, EnvConfig, EpisodeOrder,
-    EpisodeStats, RewardInput, RewardTerms, RlError, StepView, VectorEnv, MAX_TRACKING_HORIZON,
-    REWARD_TERMS,
+    EpisodeStats, RewardInput, RewardTerms, RlError, StepView, TrackingTarget, VectorEnv,
+    MAX_TRACKING_HORIZON, REWARD_TERMS,
 };
 use crate::dynamics::{Actuator, Command, MotionModel, VehicleModel};
 use crate::geometry::{wrap_angle, OrientedBox, Pose};
@@ -459,7 +459,13 @@ impl Slot {
         let prev = *self.episode.ego();
         let applied = self.actuator.apply(command);
         let state = sh.model.propagate(&prev, applied, next - now);
-        let target = target_plan.pose_at(next);
+        let target = match config.reward.tracking_target {
+            TrackingTarget::Plan => target_plan.pose_at(next),
+            TrackingTarget::Expert => {
+                let e = scenario.ego[(self.episode.frame() + 1).min(scenario.frames() - 1)];
+                Ok(Pose::new(e.x, e.y, e.heading))
+            }
+        };
         if let Err(e) = self.episode.advance(scenario, state) {
             return Some((DoneReason::Failure, Some(e.to_string())));
         }
