@@ -3,7 +3,8 @@
 # docs/results/adapter_behind_plantf.csv (one row per run; runs not yet there are skipped).
 # The runs: `gapsim simulate --suite data/suites/synth-test14-random-seed0-n20.bin
 # [--planner plantf:out/plantf/refine20-s2/checkpoint.safetensors] --tracker T
-# [--agents idm] --torch-threads 1 --out out/plantf/eval17/NAME`.
+# [--agents idm] --torch-threads 1 --out out/plantf/eval17/NAME`; the hard-* runs on
+# data/suites/synth-test14-hard-seed0-n20.bin.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 E=out/plantf/eval17
@@ -28,4 +29,19 @@ for v in consistent safe denoise; do
     add $E/lr-$v-s$s log-replay $s rl:$v
   done
 done
+for v in residual rexpert; do
+  for s in 1 2 3; do
+    add $E/s2-$v-s$s "$P" $s rl:$v
+    add $E/lr-$v-s$s log-replay $s rl:$v
+    add $E/s2-$v-s$s-rcls "$P" $s rl:$v
+    add $E/hard-s2-$v-s$s "$P" $s rl:$v
+  done
+done
+# synth-test14-hard (`--suite data/suites/synth-test14-hard-seed0-n20.bin`)
+for t in lqr ilqr perfect; do
+  add $E/hard-s2-$t "$P" - $t
+  add $E/hard-lr-$t log-replay - $t
+done
+add $E/hard-s2-lqr-rcls "$P" - lqr
+add $E/hard-s2-ilqr-rcls "$P" - ilqr
 python3 scripts/collect_closed_loop.py docs/results/adapter_behind_plantf.csv "${specs[@]}"
