@@ -21,7 +21,7 @@ ORIG_LD_LIBRARY_PATH := $(LD_LIBRARY_PATH)
 export LD_LIBRARY_PATH = $(TORCH_LIB)$(if $(ORIG_LD_LIBRARY_PATH),:$(ORIG_LD_LIBRARY_PATH))
 export GAPSIM_SHARED := $(SHARED)
 
-.PHONY: all venv build demo test python-test lint bench clean-venv
+.PHONY: all venv build demo test python-test lint bench fuzz clean-venv
 
 all: build
 
@@ -91,6 +91,12 @@ test: venv lint
 python-test: venv
 	VIRTUAL_ENV=$(VENV) maturin develop --release --locked -m python_bindings/Cargo.toml
 	$(VENV)/bin/python -m pytest -q python_bindings/tests
+
+# The fuzz tests (tests/fuzz.rs, adapter/tests/fuzz.rs, planner/tests/fuzz.rs) with many
+# cases each; `make test` runs them with 32.
+FUZZ_CASES ?= 5000
+fuzz: venv
+	GAPSIM_FUZZ_CASES=$(FUZZ_CASES) cargo test --workspace --locked --release --test fuzz
 
 bench: build
 	cargo bench -p gapsim-env --bench trackers --bench map --bench planners

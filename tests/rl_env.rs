@@ -200,8 +200,11 @@ impl Planner for ShiftedReplay {
 #[test]
 fn the_expert_target_pays_for_the_distance_to_the_log() {
     let suite = scenarios(&[(ScenarioType::StartingLeftTurn, 5)]);
-    let shifted =
-        || EnvPlanner::PerEpisode(Arc::new(|_: &Scenario| Box::new(ShiftedReplay) as Box<dyn Planner>));
+    let shifted = || {
+        EnvPlanner::PerEpisode(Arc::new(|_: &Scenario| {
+            Box::new(ShiftedReplay) as Box<dyn Planner>
+        }))
+    };
     for target in [TrackingTarget::Plan, TrackingTarget::Expert] {
         let config = EnvConfig {
             order: EpisodeOrder::Sequential,
@@ -249,7 +252,10 @@ fn the_expert_target_pays_for_the_distance_to_the_log() {
         .err()
         .unwrap()
         .to_string();
-    assert!(e.contains("reward.tracking_horizon") && e.contains("expert"), "{e}");
+    assert!(
+        e.contains("reward.tracking_horizon") && e.contains("expert"),
+        "{e}"
+    );
 }
 
 /// Runs `steps` steps of pseudo-random actions and returns everything the env returned.

@@ -156,7 +156,10 @@ pub fn read_tensors(path: &Path) -> Result<HashMap<String, Tensor>, PlannerError
 
 /// Reads a fixture inputs file into a [`Batch`] (extra keys such as `origin` are ignored).
 pub fn read_batch(path: &Path) -> Result<Batch, PlannerError> {
-    Batch::from_named(read_tensors(path)?)
+    Batch::from_named(read_tensors(path)?).map_err(|e| match e {
+        e @ PlannerError::File { .. } => e,
+        other => file_err(path, other.to_string()),
+    })
 }
 
 /// Compares `actual` with `expected` element-wise.

@@ -181,7 +181,7 @@ impl TrainConfig {
             );
         }
         let refine = self.augmentation.refine_steps;
-        if refine > 0 && refine + 1 >= self.features.future_steps {
+        if refine > 0 && refine >= self.features.future_steps.saturating_sub(1) {
             return bad(
                 "augmentation.refine_steps",
                 format!(
