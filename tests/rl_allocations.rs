@@ -1,13 +1,14 @@
 //! The vectorized environment's step allocates nothing once warm, resets included (log
-//! replay planner, log agents, no recording). Counted with a global allocator wrapper; this
+//! replay planner, log agents, no recording; also with the residual LQR action, plan noise,
+//! the previous plan and a tracking horizon). Counted with a global allocator wrapper; this
 //! file holds a single test so that nothing else allocates concurrently. Fewer than 16
 //! envs step on the calling thread; 64 envs step on a rayon pool of 2 threads, called from
 //! one of its workers (from outside a pool, rayon's global job queue allocates a block
 //! every 63 calls, which is rayon's and is not counted here).
 
 use gapsim::env::rl::{
-    AutoresetMode, EnvConfig, EnvPlanner, ObservationConfig, Perturbation, TerminationConfig,
-    VecEnv, VectorEnv,
+    ActionConfig, AutoresetMode, EnvConfig, EnvPlanner, ObservationConfig, Perturbation, PlanNoise,
+    RewardWeights, TerminationConfig, VecEnv, VectorEnv,
 };
 use gapsim::env::scenario::generate::generate;
 use gapsim::env::scenario::{Scenario, ScenarioType};
@@ -37,8 +38,12 @@ fn env_step_allocates_nothing_after_warm_up() {
         .unwrap();
     // every worker has started (a starting thread allocates) before anything is counted
     pool.broadcast(|_| ());
-    for autoreset in [AutoresetMode::NextStep, AutoresetMode::SameStep] {
-        let config = EnvConfig {
+    for (autoreset, variant) in [
+        (AutoresetMode::NextStep, false),
+        (AutoresetMode::SameStep, false),
+        (AutoresetMode::SameStep, true),
+    ] {
+        let mut config = EnvConfig {
             autoreset,
             random_start: true,
             perturbation: Some(Perturbation::default()),
@@ -53,6 +58,19 @@ fn env_step_allocates_nothing_after_warm_up() {
             },
             ..EnvConfig::default()
         };
+        if variant {
+            config.action = ActionConfig {
+                residual_lqr: true,
+                ..ActionConfig::default()
+            };
+            config.observation.lqr_command = true;
+            config.observation.previous_plan = true;
+            config.plan_noise = Some(PlanNoise::default());
+            config.reward = RewardWeights {
+                tracking_horizon: 10,
+                ..RewardWeights::default()
+            };
+        }
         for num_envs in [4, 64] {
             let mut env = VecEnv::new(
                 suite.clone(),
@@ -75,7 +93,10 @@ fn env_step_allocates_nothing_after_warm_up() {
                 }
                 (allocations() - before, episodes)
             });
-            assert_eq!(allocations, 0, "{autoreset:?}, {num_envs} envs");
+            assert_eq!(
+                allocations, 0,
+                "{autoreset:?}, {num_envs} envs, variant {variant}"
+            );
             assert!(
                 episodes > 5 * num_envs,
                 "resets are part of the measurement: {episodes} with {num_envs} envs"
