@@ -361,7 +361,7 @@ pub fn run_suite(
     };
     let evaluate = |s: &Scenario, h: &SimulationHistory| {
         (
-            gapsim_env::sim::score(mode, s, h),
+            gapsim_env::metrics::score_run(mode, s, h),
             PlanConsistency::of_run(h),
         )
     };

@@ -5,7 +5,8 @@ use crate::errors::{catch_panic, value_error};
 use crate::names::{controller_kind, sim_mode, vehicle_model, PlannerSpec};
 use crate::suite::PySuite;
 use gapsim_env::dynamics::ActuatorConfig;
-use gapsim_env::sim::{run_batch, score};
+use gapsim_env::metrics::score_run;
+use gapsim_env::sim::run_batch;
 use gapsim_env::tracker::Controller;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -49,7 +50,7 @@ pub fn simulate<'py>(
                 sim,
                 &|| spec.make(),
                 &make_controller,
-                &|s, h| -> Scored { score(sim, s, h) },
+                &|s, h| -> Scored { score_run(sim, s, h) },
                 &|_, _| {},
             ))
         })

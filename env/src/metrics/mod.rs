@@ -31,7 +31,7 @@ pub use savgol::savgol;
 use crate::geometry::{OrientedBox, Pose};
 use crate::map::Map;
 use crate::scenario::{AgentState, Scenario};
-use crate::sim::{AgentInfo, SimulationHistory};
+use crate::sim::{AgentInfo, SimMode, SimulationHistory};
 use crate::state::EgoState;
 use crate::vehicle::VehicleParameters;
 
@@ -120,6 +120,35 @@ pub enum MetricFailure {
         "ego_progress_along_expert_route: the expert's centre is never in a lane or connector"
     )]
     NoExpertRoute,
+}
+
+/// The score of a simulation run in `mode`, with what it is made of as (name, value)
+/// pairs: the open-loop score with its errors (ade, fde, ahe, fhe, miss as 0/1), or the
+/// closed-loop score with its eight metrics.
+pub fn score_run(
+    mode: SimMode,
+    scenario: &Scenario,
+    history: &SimulationHistory,
+) -> (Vec<(&'static str, f64)>, f64) {
+    match mode {
+        SimMode::OpenLoop => {
+            let o = open_loop_score(scenario, history);
+            let miss = if o.miss { 1.0 } else { 0.0 };
+            let parts = vec![
+                ("ade", o.ade),
+                ("fde", o.fde),
+                ("ahe", o.ahe),
+                ("fhe", o.fhe),
+                ("miss", miss),
+            ];
+            (parts, o.score)
+        }
+        SimMode::ClosedLoopNonReactive | SimMode::ClosedLoopReactive => {
+            let c = closed_loop_score(scenario, history);
+            let parts = c.metrics().iter().map(|m| (m.name, m.score)).collect();
+            (parts, c.score)
+        }
+    }
 }
 
 /// Computes the closed-loop score of a simulated scenario.

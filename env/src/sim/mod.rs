@@ -17,7 +17,6 @@ pub use plan_consistency::{Disagreement, PlanConsistency, LOOKAHEADS_S};
 pub use runner::{run_batch, run_batch_lockstep};
 pub(crate) use shared_log::SharedLog;
 
-use crate::metrics::{closed_loop_score, open_loop_score};
 use crate::planner::{PlanError, Planner};
 use crate::scenario::Scenario;
 use crate::tracker::{Controller, TrackError};
@@ -87,35 +86,6 @@ pub enum SimError {
         /// Iterations asked for.
         iterations: usize,
     },
-}
-
-/// The score of a simulation run in `mode`, with what it is made of as (name, value)
-/// pairs: the open-loop score with its errors (ade, fde, ahe, fhe, miss as 0/1), or the
-/// closed-loop score with its eight metrics.
-pub fn score(
-    mode: SimMode,
-    scenario: &Scenario,
-    history: &SimulationHistory,
-) -> (Vec<(&'static str, f64)>, f64) {
-    match mode {
-        SimMode::OpenLoop => {
-            let o = open_loop_score(scenario, history);
-            let miss = if o.miss { 1.0 } else { 0.0 };
-            let parts = vec![
-                ("ade", o.ade),
-                ("fde", o.fde),
-                ("ahe", o.ahe),
-                ("fhe", o.fhe),
-                ("miss", miss),
-            ];
-            (parts, o.score)
-        }
-        SimMode::ClosedLoopNonReactive | SimMode::ClosedLoopReactive => {
-            let c = closed_loop_score(scenario, history);
-            let parts = c.metrics().iter().map(|m| (m.name, m.score)).collect();
-            (parts, c.score)
-        }
-    }
 }
 
 /// Simulates `scenario` for all its iterations with `planner` and `controller`.
