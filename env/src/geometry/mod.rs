@@ -3,6 +3,7 @@
 
 mod polygon;
 mod polyline;
+mod segment;
 
 pub use polygon::{OrientedBox, Polygon};
 pub use polyline::{Polyline, Projection};

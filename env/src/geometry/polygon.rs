@@ -1,6 +1,6 @@
 //! Polygons (drivable areas, crosswalks, intersections) and oriented boxes (vehicles).
 
-use super::polyline::bounds_of;
+use super::segment::{bounds_of, segment_distance};
 use super::{Point, Pose};
 use serde::{Deserialize, Serialize};
 
@@ -72,26 +72,6 @@ impl Polygon {
     pub fn bounds(&self) -> [f64; 4] {
         bounds_of(&self.vertices)
     }
-}
-
-/// The foot of `p` on the segment `a`-`b`: its parameter `u` in [0, 1] and the squared
-/// distance from `p` to it.
-#[inline]
-pub(crate) fn segment_foot(p: Point, a: Point, b: Point) -> (f64, f64) {
-    let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
-    let len2 = dx * dx + dy * dy;
-    let u = if len2 > 0.0 {
-        (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / len2).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
-    let (ex, ey) = (p[0] - a[0] - u * dx, p[1] - a[1] - u * dy);
-    (u, ex * ex + ey * ey)
-}
-
-/// Distance from `p` to the segment `a`-`b`.
-pub fn segment_distance(p: Point, a: Point, b: Point) -> f64 {
-    segment_foot(p, a, b).1.sqrt()
 }
 
 /// An oriented rectangle: centre pose, length along the heading, width across.

@@ -1,7 +1,7 @@
 //! Polylines: lane baselines and boundaries, with cumulative arc length, interpolation by
 //! arc length, projection of a point and resampling.
 
-use super::polygon::segment_foot;
+use super::segment::{bounds_of, segment_foot};
 use super::Point;
 use serde::{Deserialize, Serialize};
 
@@ -185,23 +185,6 @@ impl Polyline {
     pub fn bounds(&self) -> [f64; 4] {
         bounds_of(&self.points)
     }
-}
-
-/// Axis-aligned bounds of a point set (min x, min y, max x, max y).
-pub(crate) fn bounds_of(points: &[Point]) -> [f64; 4] {
-    let mut b = [
-        f64::INFINITY,
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-        f64::NEG_INFINITY,
-    ];
-    for p in points {
-        b[0] = b[0].min(p[0]);
-        b[1] = b[1].min(p[1]);
-        b[2] = b[2].max(p[0]);
-        b[3] = b[3].max(p[1]);
-    }
-    b
 }
 
 #[cfg(test)]
