@@ -5,7 +5,7 @@ use gapsim_env::geometry::wrap_angle;
 use gapsim_env::scenario::{AgentKind, AgentState, AgentTrack, Scenario};
 use gapsim_env::state::EgoState;
 
-use super::scene::{SceneFeatures, SceneTargets};
+use super::sample::{SceneFeatures, SceneTargets};
 use super::Frame;
 
 /// Category of the ego (row 0).

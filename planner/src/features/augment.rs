@@ -31,7 +31,7 @@ use gapsim_env::geometry::{wrap_angle, OrientedBox, Pose};
 use rand::{Rng, RngExt};
 use serde::{Deserialize, Serialize};
 
-use super::scene::SceneFeatures;
+use super::sample::SceneFeatures;
 use super::{FeatureConfig, Frame};
 
 /// How the perturbation is applied (the paper's ablation switches).

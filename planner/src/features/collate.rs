@@ -7,7 +7,7 @@
 
 use tch::Tensor;
 
-use super::scene::SceneFeatures;
+use super::sample::SceneFeatures;
 use crate::batch::{Batch, Targets};
 
 /// Concatenates `scenes` into padded rows: scene `b`'s `get(scene)` (its rows of `row`

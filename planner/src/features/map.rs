@@ -13,7 +13,7 @@
 use gapsim_env::geometry::{Point, Polygon};
 use gapsim_env::map::{LaneKind, Map};
 
-use super::scene::SceneFeatures;
+use super::sample::SceneFeatures;
 use super::{FeatureConfig, Frame};
 
 /// The network's polygon types.

@@ -21,6 +21,7 @@ pub mod agents;
 pub mod augment;
 pub mod collate;
 pub mod map;
+pub mod sample;
 pub mod scene;
 
 pub use agents::{
@@ -29,7 +30,8 @@ pub use agents::{
 pub use augment::{AugmentConfig, Augmenter, Perturbation, PerturbationMode, StateNoise};
 pub use collate::collate;
 pub use map::{CachedPolygon, MapCache, PolygonType};
-pub use scene::{FeatureBuilder, SceneFeatures, SceneTargets};
+pub use sample::{SceneFeatures, SceneTargets};
+pub use scene::FeatureBuilder;
 
 use gapsim_env::geometry::wrap_angle;
 use gapsim_env::scenario::{LightState, Scenario};
