@@ -429,7 +429,7 @@ fn bench_train(
     json: bool,
 ) -> Result<ExitCode> {
     let scenarios: std::sync::Arc<[Scenario]> = bench_suite(suite)?.into();
-    let env_config = crate::train::training_env("kinematic", false);
+    let env_config = crate::train_adapter::training_env("kinematic", false);
     let mut env = VecEnv::new(
         scenarios,
         EnvPlanner::log_replay(),

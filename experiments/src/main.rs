@@ -5,16 +5,18 @@ mod bench;
 mod bench_planner;
 mod chart;
 mod generate;
+mod imitation_gap;
 mod import_scenarionet;
+mod import_womd;
 mod malloc;
 mod planner_table;
-mod plantf;
-mod scenarios;
+mod plantf_conformance;
+mod render;
+mod scenario;
 mod score;
 mod simulate;
-mod study;
 mod track;
-mod train;
+mod train_adapter;
 mod train_planner;
 
 use clap::{Parser, Subcommand};
@@ -46,27 +48,27 @@ enum Command {
     /// Generate a scenario suite (cached; deterministic from the seed).
     Generate(generate::GenerateArgs),
     /// Import Waymo Open Motion scenarios (GPUDrive JSON layout).
-    ImportWomd(scenarios::ImportArgs),
+    ImportWomd(import_womd::ImportArgs),
     /// Import ScenarioNet datasets (nuScenes, nuPlan, Waymo, Argoverse 2, Lyft pickles).
     ImportScenarionet(import_scenarionet::ImportScenarioNetArgs),
     /// Run a suite in closed loop (CLS) or open loop (OLS) and score it as nuPlan does.
     Simulate(simulate::SimulateArgs),
     /// The imitation-gap table: log replay (and frozen planners such as PlanTF) behind perfect
     /// tracking, LQR, iLQR and the RL adapter.
-    ImitationGap(study::GapArgs),
+    ImitationGap(imitation_gap::GapArgs),
     /// Train the RL adapter (PPO) behind a frozen planner; resumable.
-    TrainAdapter(train::TrainArgs),
+    TrainAdapter(train_adapter::TrainArgs),
     /// Train PlanTF by imitation of a suite's expert logs; resumable.
     TrainPlanner(train_planner::TrainPlannerArgs),
     /// Check gapsim's PlanTF network against the original network's golden outputs.
-    PlantfConformance(plantf::ConformanceArgs),
+    PlantfConformance(plantf_conformance::ConformanceArgs),
     /// OLS / NR-CLS / R-CLS of planners behind trackers on suites, as one table.
     PlannerTable(planner_table::PlannerTableArgs),
     /// Inspect scenario files.
     #[command(subcommand)]
-    Scenario(scenarios::ScenarioCommand),
+    Scenario(scenario::ScenarioCommand),
     /// Draw a scenario top-down (PNG at one time, or a GIF of the whole log).
-    Render(scenarios::RenderArgs),
+    Render(render::RenderArgs),
 }
 
 fn main() -> ExitCode {
@@ -78,15 +80,15 @@ fn main() -> ExitCode {
         Command::Score(args) => score::score(args),
         Command::Bench(cmd) => bench::bench(cmd),
         Command::Generate(args) => generate::generate(args),
-        Command::ImportWomd(args) => scenarios::import(args),
+        Command::ImportWomd(args) => import_womd::import(args),
         Command::ImportScenarionet(args) => import_scenarionet::import_scenarionet(args),
-        Command::Scenario(cmd) => scenarios::scenario(cmd),
+        Command::Scenario(cmd) => scenario::scenario(cmd),
         Command::Simulate(args) => simulate::simulate(args),
-        Command::Render(args) => scenarios::render(args),
-        Command::TrainAdapter(args) => train::train(args),
-        Command::ImitationGap(args) => study::imitation_gap(args),
+        Command::Render(args) => render::render(args),
+        Command::TrainAdapter(args) => train_adapter::train(args),
+        Command::ImitationGap(args) => imitation_gap::imitation_gap(args),
         Command::TrainPlanner(args) => train_planner::train_planner(args),
-        Command::PlantfConformance(args) => plantf::conformance(args),
+        Command::PlantfConformance(args) => plantf_conformance::conformance(args),
         Command::PlannerTable(args) => planner_table::planner_table(args),
     };
     match result {
