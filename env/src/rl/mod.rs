@@ -13,7 +13,9 @@
 
 mod config;
 mod observation;
+mod plan_noise;
 mod reward;
+mod termination;
 mod vec_env;
 
 pub use config::{

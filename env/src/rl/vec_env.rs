@@ -3,16 +3,18 @@
 //! generator, so results do not depend on the thread count).
 
 use super::observation::{plan_offsets_us, write_observation, ObservationInput};
+use super::plan_noise::{clipped_normal, PlanErrors};
+use super::termination::{at_fault_collision, off_road};
 use super::{
     observation_layout, observation_size, AutoresetMode, DoneReason, EnvConfig, EpisodeOrder,
     EpisodeStats, RewardInput, RewardTerms, RlError, StepView, TrackingTarget, VectorEnv,
     MAX_TRACKING_HORIZON, REWARD_TERMS,
 };
 use crate::dynamics::{Actuator, Command, MotionModel, VehicleModel};
-use crate::geometry::{wrap_angle, OrientedBox, Pose};
+use crate::geometry::{wrap_angle, Pose};
 use crate::metrics::closed_loop_score;
 use crate::planner::{BatchPlanner, LogReplay, Planner, PlannerInput};
-use crate::scenario::{AgentKind, Scenario};
+use crate::scenario::Scenario;
 use crate::sim::{Episode, SharedLog, SimError, SimMode};
 use crate::state::{us_to_s, EgoState};
 use crate::tracker::{LqrTracker, TrackError, Tracker};
@@ -64,14 +66,6 @@ const PARALLEL_MIN_ENVS: usize = 16;
 const ENVS_PER_TASK: usize = 8;
 /// Scenarios tried when an episode cannot start on the one drawn.
 const START_ATTEMPTS: usize = 16;
-/// Ego or track speed at or below which it counts as stopped (nuPlan's collision classes).
-const STOPPED_SPEED: f64 = 0.05;
-/// A track whose centre is more than this far off the ego heading hits it from behind.
-const BEHIND_ANGLE: f64 = 150.0 * std::f64::consts::PI / 180.0;
-/// Relative slack on the collision pre-check's bound, so that its rounding cannot put it
-/// below the exact reach.
-const SLACK: f64 = 1.0 + 1e-6;
-
 /// The environment-wide state every env reads.
 struct Shared<'a> {
     scenarios: &'a [Scenario],
@@ -482,7 +476,9 @@ impl Slot {
         let t = &config.termination;
         let done = if t.max_deviation_m.is_some_and(|d| deviation > d) {
             Some((DoneReason::Deviation, None))
-        } else if t.collision && at_fault_collision(&state, &self.episode, scenario, sh) {
+        } else if t.collision
+            && at_fault_collision(&state, &self.episode, scenario, &sh.vehicle, sh.ego_radius)
+        {
             Some((DoneReason::Collision, None))
         } else if t.off_road && off_road(&state, scenario, &sh.vehicle, t.off_road_margin_m) {
             Some((DoneReason::OffRoad, None))
@@ -613,124 +609,6 @@ fn plan_buffer() -> Trajectory {
     let mut t = Trajectory::default();
     t.reserve(PLAN_STATES);
     t
-}
-
-/// One plan's draw of [`PlanNoise`](super::PlanNoise).
-#[derive(Debug, Clone, Copy)]
-struct PlanErrors {
-    /// Shift along the pivot's heading [m].
-    longitudinal: f64,
-    /// Sideways shift [m].
-    lateral: f64,
-    /// Rotation of the path [rad].
-    rotation: f64,
-    /// Error of the headings alone [rad].
-    heading: f64,
-    /// Relative distance error.
-    speed: f64,
-}
-
-impl PlanErrors {
-    /// Moves the states after `now`: turned by `rotation` about the plan's pose at `now` (its
-    /// last state at or before `now`), their distances from it scaled by `1 + speed`
-    /// (speeds and accelerations too), shifted `longitudinal` ahead and `lateral` to the
-    /// left of it; their headings turn by `rotation + heading`.
-    fn apply(&self, states: &mut [EgoState], now: i64) {
-        let pivot_at = states.iter().rposition(|s| s.time_us <= now).unwrap_or(0);
-        let pivot = states[pivot_at];
-        let (s0, c0) = pivot.heading.sin_cos();
-        let (sr, cr) = self.rotation.sin_cos();
-        let scale = 1.0 + self.speed;
-        let shift_x = c0 * self.longitudinal - s0 * self.lateral;
-        let shift_y = s0 * self.longitudinal + c0 * self.lateral;
-        for s in states.iter_mut().filter(|s| s.time_us > pivot.time_us) {
-            let (dx, dy) = (s.x - pivot.x, s.y - pivot.y);
-            s.x = pivot.x + scale * (cr * dx - sr * dy) + shift_x;
-            s.y = pivot.y + scale * (sr * dx + cr * dy) + shift_y;
-            s.heading = wrap_angle(s.heading + self.rotation + self.heading);
-            s.vx *= scale;
-            s.vy *= scale;
-            s.ax *= scale;
-            s.ay *= scale;
-        }
-    }
-}
-
-/// A normal draw of standard deviation `sigma` (Box-Muller), clipped to three of them.
-fn clipped_normal(rng: &mut ChaCha8Rng, sigma: f64) -> f64 {
-    if sigma <= 0.0 {
-        return 0.0;
-    }
-    let u1: f64 = 1.0 - rng.random::<f64>(); // (0, 1]
-    let u2: f64 = rng.random::<f64>();
-    let z = (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
-    sigma * z.clamp(-3.0, 3.0)
-}
-
-/// Whether the ego (at `state`) touches an agent of `episode` in one of nuPlan's at-fault
-/// classes (the ego moving and: a stopped track, or a contact that is not from behind).
-fn at_fault_collision(
-    state: &EgoState,
-    episode: &Episode,
-    scenario: &Scenario,
-    sh: &Shared,
-) -> bool {
-    if state.speed() <= STOPPED_SPEED {
-        return false;
-    }
-    let vehicle = &sh.vehicle;
-    let center = state.center(vehicle.rear_axle_to_center);
-    let ego = OrientedBox::new(center, vehicle.length(), vehicle.width);
-    let agents = episode.agents();
-    // the agents' positions, compactly where the episode has them (absent agents far away)
-    let positions = episode.agent_positions();
-    let position = |i: usize| match positions {
-        Some(p) => p[i],
-        None if agents[i].valid => [agents[i].x, agents[i].y],
-        None => [f64::INFINITY; 2],
-    };
-    for (i, track) in scenario.agents.iter().enumerate().take(agents.len()) {
-        let [x, y] = position(i);
-        let (dx, dy) = (x - center.x, y - center.y);
-        let d2 = dx * dx + dy * dy;
-        // |l| + |w| bounds the diagonal: beyond that bound, beyond reach (no hypot)
-        let bound = sh.ego_radius + 0.5 * (track.length.abs() + track.width.abs()) * SLACK;
-        if d2 > bound * bound {
-            continue;
-        }
-        let a = &agents[i];
-        let reach = sh.ego_radius + 0.5 * track.length.hypot(track.width);
-        if !a.valid || d2 > reach * reach {
-            continue;
-        }
-        let other = OrientedBox::new(Pose::new(a.x, a.y, a.heading), track.length, track.width);
-        if !ego.intersects(&other) {
-            continue;
-        }
-        let stopped = track.kind == AgentKind::StaticObject || a.vx.hypot(a.vy) <= STOPPED_SPEED;
-        let bearing = wrap_angle((a.y - state.y).atan2(a.x - state.x) - state.heading).abs();
-        if stopped || bearing <= BEHIND_ANGLE {
-            return true;
-        }
-    }
-    false
-}
-
-/// Whether a corner of the ego lies more than `margin` outside the drivable area.
-fn off_road(
-    state: &EgoState,
-    scenario: &Scenario,
-    vehicle: &VehicleParameters,
-    margin: f64,
-) -> bool {
-    let ego = OrientedBox::new(
-        state.center(vehicle.rear_axle_to_center),
-        vehicle.length(),
-        vehicle.width,
-    );
-    ego.corners()
-        .iter()
-        .any(|&c| scenario.map.distance_outside_drivable(c, margin + 1.0) > margin)
 }
 
 /// The vectorized tracking environment (see the module docs of [`crate::rl`]).
@@ -1152,54 +1030,6 @@ impl VectorEnv for VecEnv {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn plan_errors_turn_scale_and_shift_the_future_about_the_current_pose() {
-        // a plan along +x at 10 m/s from x = 5, made at t = 0.1 s, with one past state
-        let mut states: Vec<EgoState> = (0..=4)
-            .map(|i| EgoState {
-                time_us: i * 100_000,
-                x: 4.0 + i as f64,
-                vx: 10.0,
-                ax: 1.0,
-                ..EgoState::default()
-            })
-            .collect();
-        let before = states.clone();
-        let errors = PlanErrors {
-            longitudinal: 0.2,
-            lateral: 0.3,
-            rotation: std::f64::consts::FRAC_PI_2,
-            heading: 0.1,
-            speed: 0.5,
-        };
-        errors.apply(&mut states, 100_000);
-        // the past and the current pose stay
-        assert_eq!(&states[..2], &before[..2]);
-        // 1, 2 and 3 m ahead: turned a quarter left (to +y), 1.5, 3 and 4.5 m away, then
-        // 0.2 m along and 0.3 m to the left of the pivot's heading (+x, +y)
-        for (k, ahead) in [(2, 1.0), (3, 2.0), (4, 3.0)] {
-            let s = &states[k];
-            assert!((s.x - 5.2).abs() < 1e-12, "{s:?}");
-            assert!((s.y - (1.5 * ahead + 0.3)).abs() < 1e-12, "{s:?}");
-            assert!((s.heading - (std::f64::consts::FRAC_PI_2 + 0.1)).abs() < 1e-12);
-            assert_eq!((s.vx, s.ax, s.time_us), (15.0, 1.5, before[k].time_us));
-        }
-    }
-
-    #[test]
-    fn clipped_normal_draws_have_the_asked_spread() {
-        let mut rng = ChaCha8Rng::seed_from_u64(3);
-        let draws: Vec<f64> = (0..20_000).map(|_| clipped_normal(&mut rng, 0.2)).collect();
-        let mean = draws.iter().sum::<f64>() / draws.len() as f64;
-        let std =
-            (draws.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / draws.len() as f64).sqrt();
-        // a normal clipped at 3 sigma keeps 98.7 % of its standard deviation
-        assert!(mean.abs() < 0.006, "{mean}");
-        assert!((std - 0.2 * 0.9866).abs() < 0.004, "{std}");
-        assert!(draws.iter().all(|d| d.abs() <= 0.6 + 1e-12));
-        assert_eq!(clipped_normal(&mut rng, 0.0), 0.0);
-    }
 
     #[test]
     fn plan_memory_reads_what_each_plan_predicted_for_the_step() {
