@@ -12,9 +12,11 @@
 //! implements it.
 
 mod config;
+mod env_planner;
 mod observation;
 mod plan_noise;
 mod reward;
+mod slot;
 mod termination;
 mod vec_env;
 
@@ -22,13 +24,14 @@ pub use config::{
     ActionConfig, EnvConfig, EpisodeOrder, ObservationConfig, Perturbation, PlanNoise,
     RewardWeights, TerminationConfig, TrackingTarget,
 };
+pub use env_planner::{EnvPlanner, PlannerFactory};
 pub use observation::{
     observation_layout, observation_size, tracking_observation, OBSERVATION_VERSION,
 };
 pub use reward::{
     comfort_excess, RewardInput, RewardTerms, MAX_TRACKING_HORIZON, REWARD_TERMS, REWARD_TERM_NAMES,
 };
-pub use vec_env::{EnvPlanner, PlannerFactory, VecEnv};
+pub use vec_env::VecEnv;
 
 use thiserror::Error;
 
