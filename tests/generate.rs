@@ -3,7 +3,8 @@
 
 use gapsim::env::geometry::{OrientedBox, Polygon, Pose};
 use gapsim::env::map::{Map, MapData};
-use gapsim::env::scenario::generate::{ego_box, generate, generate_suite, rejection, tag};
+use gapsim::env::scenario::generate::{ego_box, generate, generate_suite, rejection};
+use gapsim::env::scenario::tag;
 use gapsim::env::scenario::{Scenario, ScenarioType};
 use proptest::prelude::*;
 

@@ -3,7 +3,8 @@
 
 use gapsim::env::geometry::{OrientedBox, Pose};
 use gapsim::env::map::LaneKind;
-use gapsim::env::scenario::generate::{ego_box, generate, tag};
+use gapsim::env::scenario::generate::{ego_box, generate};
+use gapsim::env::scenario::tag;
 use gapsim::env::scenario::{AgentKind, Scenario, ScenarioType};
 
 fn scenario(t: ScenarioType) -> Scenario {

@@ -6,6 +6,7 @@ mod format;
 pub mod generate;
 mod import;
 pub mod scenarionet;
+pub mod tag;
 pub mod womd;
 
 pub use format::{

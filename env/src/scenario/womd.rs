@@ -410,7 +410,7 @@ pub fn import_womd(path: &Path) -> Result<Scenario, ImportError> {
         .validate()
         .map_err(|m| r.err("objects", format!("imported scenario is inconsistent: {m}")))?;
     let mut scenario = scenario;
-    scenario.scenario_type = super::generate::tag::classify(&scenario);
+    scenario.scenario_type = super::tag::classify(&scenario);
     Ok(scenario)
 }
 

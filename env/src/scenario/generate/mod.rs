@@ -10,7 +10,6 @@
 
 pub mod layout;
 mod recipes;
-pub mod tag;
 mod world;
 
 pub use world::{ego_box, LogNoise};
@@ -89,7 +88,7 @@ pub fn rejection(s: &Scenario, t: ScenarioType) -> Option<String> {
             }
         }
     }
-    if !tag::matches(s, t) {
+    if !crate::scenario::tag::matches(s, t) {
         return Some(format!("log does not meet the {} criteria", t.name()));
     }
     None

@@ -21,8 +21,9 @@ use super::value::{entries, field_err, get, id, join, number, req, string, table
 use super::{read_pickle, ImportError, Imported, IMPORTER_VERSION};
 use crate::geometry::{wrap_angle, Point};
 use crate::map::{Map, TrafficLight};
-use crate::scenario::generate::{tag, HISTORY_FRAMES};
+use crate::scenario::generate::HISTORY_FRAMES;
 use crate::scenario::import::{ego_log, future_frames, route_of, stop_line_across, LoggedTrack};
+use crate::scenario::tag;
 use crate::scenario::{
     AgentKind, AgentState, AgentTrack, LightState, Metadata, Scenario, ScenarioType,
     TrafficLightTrack, SCENARIO_FORMAT,

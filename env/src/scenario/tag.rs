@@ -6,7 +6,7 @@
 //! The thresholds are the spec's; where the spec names a quality without a number, the
 //! number used here is given in the doc comment of [`matches`].
 
-use super::layout::Turn;
+use super::generate::layout::Turn;
 use crate::geometry::{wrap_angle, OrientedBox, Polygon, Pose};
 use crate::map::{AreaKind, LaneKind};
 use crate::scenario::{AgentKind, LightState, Scenario, ScenarioType};
