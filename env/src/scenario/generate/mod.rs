@@ -1,6 +1,6 @@
 //! Procedural generation of nuPlan-style scenarios: road layouts ([`layout`]), traffic and
 //! the expert ego simulated together ([`world`]), one recipe per scenario type, the type
-//! criteria measured on the generated log ([`tag`]), and deterministic suites.
+//! criteria measured on the generated log ([`tag`](crate::scenario::tag)), and deterministic suites.
 //!
 //! A scenario is generated from `(type, seed)`: the recipe draws a layout and traffic, the
 //! world runs 3 s of warm-up and then logs 25.2 s at 10 Hz (2.1 s history, 15 s simulated,
