@@ -92,7 +92,7 @@ python-test: venv
 	VIRTUAL_ENV=$(VENV) maturin develop --release --locked -m python_bindings/Cargo.toml
 	$(VENV)/bin/python -m pytest -q python_bindings/tests
 
-# The fuzz tests (tests/fuzz.rs, adapter/tests/fuzz.rs, planner/tests/fuzz.rs) with many
+# The fuzz tests (env/tests/fuzz.rs, adapter/tests/fuzz.rs, planner/tests/fuzz.rs) with many
 # cases each; `make test` runs them with 32.
 FUZZ_CASES ?= 5000
 fuzz: venv

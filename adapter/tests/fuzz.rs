@@ -4,7 +4,7 @@
 //! error names the file. A checkpoint that loads must act without a panic. Cases per test:
 //! `GAPSIM_FUZZ_CASES` (`make fuzz`), else 32.
 
-#[path = "../../tests/fuzzing/mod.rs"]
+#[path = "../../env/tests/fuzzing/mod.rs"]
 mod fuzzing;
 
 use fuzzing::{cases, json_mutation, mutate_bytes, mutate_json, mutate_safetensors, ByteEdit};

@@ -6,7 +6,7 @@
 //! (`make fuzz`), else 32.
 
 mod common;
-#[path = "../../tests/fuzzing/mod.rs"]
+#[path = "../../env/tests/fuzzing/mod.rs"]
 mod fuzzing;
 
 use fuzzing::{cases, json_mutation, mutate_bytes, mutate_json, mutate_safetensors, ByteEdit};

@@ -6,12 +6,12 @@
 //! one of its workers (from outside a pool, rayon's global job queue allocates a block
 //! every 63 calls, which is rayon's and is not counted here).
 
-use gapsim::env::rl::{
+use gapsim_env::rl::{
     ActionConfig, AutoresetMode, EnvConfig, EnvPlanner, ObservationConfig, Perturbation, PlanNoise,
     RewardWeights, TerminationConfig, VecEnv, VectorEnv,
 };
-use gapsim::env::scenario::generate::generate;
-use gapsim::env::scenario::{Scenario, ScenarioType};
+use gapsim_env::scenario::generate::generate;
+use gapsim_env::scenario::{Scenario, ScenarioType};
 #[path = "common/counting_alloc.rs"]
 mod counting_alloc;
 

@@ -1,14 +1,14 @@
 //! The lockstep runner (one batch planner for all scenarios) gives exactly the results of
 //! the per-scenario runner, and a failing batch call fails only the scenarios it planned.
 
-use gapsim::env::dynamics::{ActuatorConfig, VehicleModel};
-use gapsim::env::metrics::closed_loop_score;
-use gapsim::env::planner::{BatchPlanner, LogReplay, PlanError, Planner, PlannerInput};
-use gapsim::env::scenario::generate::generate;
-use gapsim::env::scenario::{Scenario, ScenarioType};
-use gapsim::env::sim::{run_batch, run_batch_lockstep, SimError, SimMode, SimulationHistory};
-use gapsim::env::tracker::{Controller, ControllerKind};
-use gapsim::env::trajectory::Trajectory;
+use gapsim_env::dynamics::{ActuatorConfig, VehicleModel};
+use gapsim_env::metrics::closed_loop_score;
+use gapsim_env::planner::{BatchPlanner, LogReplay, PlanError, Planner, PlannerInput};
+use gapsim_env::scenario::generate::generate;
+use gapsim_env::scenario::{Scenario, ScenarioType};
+use gapsim_env::sim::{run_batch, run_batch_lockstep, SimError, SimMode, SimulationHistory};
+use gapsim_env::tracker::{Controller, ControllerKind};
+use gapsim_env::trajectory::Trajectory;
 
 /// Log replay for a whole batch, counting its calls.
 struct BatchedLogReplay {

@@ -2,14 +2,14 @@
 //! the expert, LQR deviates a little, and bad planner output becomes an error for that
 //! scenario while the rest of the batch runs.
 
-use gapsim::env::dynamics::{ActuatorConfig, VehicleModel};
-use gapsim::env::planner::{LogReplay, PlanError, Planner, PlannerInput, HISTORY_ENTRIES};
-use gapsim::env::scenario::generate::generate;
-use gapsim::env::scenario::{Scenario, ScenarioType};
-use gapsim::env::sim::{run_batch, simulate, SimError, SimMode};
-use gapsim::env::state::EgoState;
-use gapsim::env::tracker::{Controller, ControllerKind};
-use gapsim::env::trajectory::Trajectory;
+use gapsim_env::dynamics::{ActuatorConfig, VehicleModel};
+use gapsim_env::planner::{LogReplay, PlanError, Planner, PlannerInput, HISTORY_ENTRIES};
+use gapsim_env::scenario::generate::generate;
+use gapsim_env::scenario::{Scenario, ScenarioType};
+use gapsim_env::sim::{run_batch, simulate, SimError, SimMode};
+use gapsim_env::state::EgoState;
+use gapsim_env::tracker::{Controller, ControllerKind};
+use gapsim_env::trajectory::Trajectory;
 
 fn scenario(t: ScenarioType) -> Scenario {
     generate(t, 5).unwrap()
@@ -228,9 +228,9 @@ fn reactive_agents_stop_behind_a_standing_ego() {
     .unwrap();
     let moving_at_start = h.agents[0].iter().filter(|a| a.valid).count();
     assert!(moving_at_start >= 20, "{moving_at_start} IDM vehicles");
-    let v = gapsim::env::vehicle::VehicleParameters::pacifica();
+    let v = gapsim_env::vehicle::VehicleParameters::pacifica();
     for (k, row) in h.agents.iter().enumerate() {
-        let eb = gapsim::env::geometry::OrientedBox::new(
+        let eb = gapsim_env::geometry::OrientedBox::new(
             h.ego[k].center(v.rear_axle_to_center),
             v.length(),
             v.width,
@@ -238,8 +238,8 @@ fn reactive_agents_stop_behind_a_standing_ego() {
         for (i, a) in row.iter().enumerate() {
             if a.valid {
                 let info = &h.agent_info[i];
-                let ab = gapsim::env::geometry::OrientedBox::new(
-                    gapsim::env::geometry::Pose::new(a.x, a.y, a.heading),
+                let ab = gapsim_env::geometry::OrientedBox::new(
+                    gapsim_env::geometry::Pose::new(a.x, a.y, a.heading),
                     info.length,
                     info.width,
                 );
@@ -281,7 +281,7 @@ fn batches_are_identical_whatever_the_thread_count() {
             &|| controller(ControllerKind::Lqr),
             &|s, h| {
                 (
-                    gapsim::env::metrics::closed_loop_score(s, h).score,
+                    gapsim_env::metrics::closed_loop_score(s, h).score,
                     h.ego.clone(),
                     h.agents.clone(),
                 )

@@ -1,11 +1,11 @@
 //! The scenario generator: every type's criteria hold on its generated log, the expert is
 //! clean, route lane graphs are connected, and generation is deterministic.
 
-use gapsim::env::geometry::{OrientedBox, Polygon, Pose};
-use gapsim::env::map::{Map, MapData};
-use gapsim::env::scenario::generate::{ego_box, generate, generate_suite, rejection};
-use gapsim::env::scenario::tag;
-use gapsim::env::scenario::{Scenario, ScenarioType};
+use gapsim_env::geometry::{OrientedBox, Polygon, Pose};
+use gapsim_env::map::{Map, MapData};
+use gapsim_env::scenario::generate::{ego_box, generate, generate_suite, rejection};
+use gapsim_env::scenario::tag;
+use gapsim_env::scenario::{Scenario, ScenarioType};
 use proptest::prelude::*;
 
 #[test]
@@ -26,8 +26,8 @@ fn every_type_generates_and_meets_its_criteria() {
 /// area re-kinded, the light removed) is not.
 #[test]
 fn the_tagger_rejects_each_log_with_its_event_taken_out() {
-    use gapsim::env::map::AreaKind;
-    use gapsim::env::scenario::AgentKind;
+    use gapsim_env::map::AreaKind;
+    use gapsim_env::scenario::AgentKind;
     type Edit = fn(&mut Scenario);
     let cases: [(ScenarioType, Edit); 14] = [
         (ScenarioType::HighMagnitudeSpeed, |s| {

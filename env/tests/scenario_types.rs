@@ -1,11 +1,11 @@
 //! One test per scenario type: a generated scenario meets its type's criteria (spec section
 //! 9), checked with the tagger and with an independent look at the raw log numbers.
 
-use gapsim::env::geometry::{OrientedBox, Pose};
-use gapsim::env::map::LaneKind;
-use gapsim::env::scenario::generate::{ego_box, generate};
-use gapsim::env::scenario::tag;
-use gapsim::env::scenario::{AgentKind, Scenario, ScenarioType};
+use gapsim_env::geometry::{OrientedBox, Pose};
+use gapsim_env::map::LaneKind;
+use gapsim_env::scenario::generate::{ego_box, generate};
+use gapsim_env::scenario::tag;
+use gapsim_env::scenario::{AgentKind, Scenario, ScenarioType};
 
 fn scenario(t: ScenarioType) -> Scenario {
     let s = generate(t, 42).unwrap_or_else(|e| panic!("{e}"));
@@ -91,7 +91,7 @@ fn changing_lane() {
 
 fn heading_change(s: &Scenario) -> f64 {
     let f0 = s.history_frames;
-    gapsim::env::geometry::wrap_angle(s.ego[f0 + 100].heading - s.ego[f0].heading)
+    gapsim_env::geometry::wrap_angle(s.ego[f0 + 100].heading - s.ego[f0].heading)
 }
 
 #[test]
@@ -154,7 +154,7 @@ fn traversing_pickup_dropoff() {
         .map
         .drivable
         .iter()
-        .filter(|a| a.kind == gapsim::env::map::AreaKind::PickupDropoff)
+        .filter(|a| a.kind == gapsim_env::map::AreaKind::PickupDropoff)
         .collect();
     assert!(!areas.is_empty());
     let inside = window(&s).iter().any(|&f| {

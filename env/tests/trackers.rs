@@ -1,11 +1,11 @@
 //! Tracker behaviour from the spec, on trajectories built here: convergence from initial
 //! offsets, the stopping branch, log replay with perfect tracking reproducing the log.
 
-use gapsim::env::dynamics::ActuatorConfig;
-use gapsim::env::dynamics::{Command, KinematicBicycle, MotionModel, VehicleModel};
-use gapsim::env::state::EgoState;
-use gapsim::env::tracker::{ControllerKind, LqrTracker, Tracker};
-use gapsim::env::trajectory::Trajectory;
+use gapsim_env::dynamics::ActuatorConfig;
+use gapsim_env::dynamics::{Command, KinematicBicycle, MotionModel, VehicleModel};
+use gapsim_env::state::EgoState;
+use gapsim_env::tracker::{ControllerKind, LqrTracker, Tracker};
+use gapsim_env::trajectory::Trajectory;
 use proptest::prelude::*;
 
 const DT: i64 = 100_000;
@@ -21,7 +21,7 @@ fn log(v: f64, kappa: f64, seconds: f64) -> Vec<EgoState> {
                 time_us: k * DT,
                 x,
                 y,
-                heading: gapsim::env::geometry::wrap_angle(h),
+                heading: gapsim_env::geometry::wrap_angle(h),
                 vx: v,
                 steering_angle: (kappa * 3.089f64).atan(),
                 ..Default::default()

@@ -2,20 +2,20 @@
 //! reproduce `simulate` exactly), it is deterministic whatever the thread count, and its
 //! autoreset, errors and observations behave as documented in docs/rl-env.md.
 
-use gapsim::env::dynamics::{ActuatorConfig, Command, VehicleModel};
-use gapsim::env::metrics::closed_loop_score;
-use gapsim::env::planner::{BatchPlanner, LogReplay, PlanError, Planner, PlannerInput};
-use gapsim::env::rl::{
+use gapsim_env::dynamics::{ActuatorConfig, Command, VehicleModel};
+use gapsim_env::metrics::closed_loop_score;
+use gapsim_env::planner::{BatchPlanner, LogReplay, PlanError, Planner, PlannerInput};
+use gapsim_env::rl::{
     observation_size, ActionConfig, AutoresetMode, DoneReason, EnvConfig, EnvPlanner, EpisodeOrder,
     ObservationConfig, Perturbation, PlanNoise, RewardWeights, RlError, TerminationConfig,
     TrackingTarget, VecEnv, VectorEnv, REWARD_TERMS,
 };
-use gapsim::env::scenario::generate::generate;
-use gapsim::env::scenario::{Scenario, ScenarioType};
-use gapsim::env::sim::{simulate, SimMode};
-use gapsim::env::state::EgoState;
-use gapsim::env::tracker::{ControllerKind, LqrTracker, Tracker};
-use gapsim::env::trajectory::Trajectory;
+use gapsim_env::scenario::generate::generate;
+use gapsim_env::scenario::{Scenario, ScenarioType};
+use gapsim_env::sim::{simulate, SimMode};
+use gapsim_env::state::EgoState;
+use gapsim_env::tracker::{ControllerKind, LqrTracker, Tracker};
+use gapsim_env::trajectory::Trajectory;
 use std::sync::Arc;
 
 fn scenarios(types: &[(ScenarioType, u64)]) -> Arc<[Scenario]> {
@@ -803,8 +803,8 @@ fn the_previous_plan_block_repeats_the_plan_before() {
         observation_size(&plain) + block
     );
     // earlier checkpoints' layout names do not change
-    assert!(!gapsim::env::rl::observation_layout(&plain).contains("previous_plan"));
-    assert!(gapsim::env::rl::observation_layout(&with_previous).contains("\"previous_plan\":true"));
+    assert!(!gapsim_env::rl::observation_layout(&plain).contains("previous_plan"));
+    assert!(gapsim_env::rl::observation_layout(&with_previous).contains("\"previous_plan\":true"));
 
     // with lateral plan noise, step k's previous block is step k-1's current block seen
     // from the new ego: it matches the plan the env showed one step earlier
@@ -844,7 +844,7 @@ fn the_previous_plan_block_repeats_the_plan_before() {
 
 #[test]
 fn default_plan_noise_disagrees_from_plan_to_plan_as_plantf_does() {
-    use gapsim::env::sim::{PlanConsistency, SimulationHistory};
+    use gapsim_env::sim::{PlanConsistency, SimulationHistory};
     // behind log replay with the default noise, consecutive plans disagree by about what
     // consecutive refine20-s2 PlanTF plans did behind LQR (RMS at 0.1 s / 4 s ahead:
     // longitudinal 0.077 / 0.477 m, lateral 0.034 / 0.217 m, heading 0.034 / 0.039 rad)

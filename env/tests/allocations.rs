@@ -2,10 +2,10 @@
 //! their buffers. Counted with a global allocator wrapper (this file holds a single test so
 //! that no other test allocates concurrently).
 
-use gapsim::env::dynamics::{Command, DynamicBicycle, KinematicBicycle, MotionModel};
-use gapsim::env::state::EgoState;
-use gapsim::env::tracker::{IlqrTracker, LqrTracker, Tracker};
-use gapsim::env::trajectory::Trajectory;
+use gapsim_env::dynamics::{Command, DynamicBicycle, KinematicBicycle, MotionModel};
+use gapsim_env::state::EgoState;
+use gapsim_env::tracker::{IlqrTracker, LqrTracker, Tracker};
+use gapsim_env::trajectory::Trajectory;
 #[path = "common/counting_alloc.rs"]
 mod counting_alloc;
 

@@ -1,14 +1,14 @@
 //! PDM-Closed: stops behind a stopping lead and at a red light, steers around a partially
 //! blocking static object, and keeps to the drivable area.
 
-use gapsim::env::dynamics::{ActuatorConfig, VehicleModel};
-use gapsim::env::geometry::{OrientedBox, Pose};
-use gapsim::env::map::LaneKind;
-use gapsim::env::planner::PdmClosed;
-use gapsim::env::scenario::generate::{ego_box, generate};
-use gapsim::env::scenario::{LightState, Scenario, ScenarioType};
-use gapsim::env::sim::{simulate, SimMode, SimulationHistory};
-use gapsim::env::tracker::ControllerKind;
+use gapsim_env::dynamics::{ActuatorConfig, VehicleModel};
+use gapsim_env::geometry::{OrientedBox, Pose};
+use gapsim_env::map::LaneKind;
+use gapsim_env::planner::PdmClosed;
+use gapsim_env::scenario::generate::{ego_box, generate};
+use gapsim_env::scenario::{LightState, Scenario, ScenarioType};
+use gapsim_env::sim::{simulate, SimMode, SimulationHistory};
+use gapsim_env::tracker::ControllerKind;
 
 fn run(s: &Scenario) -> SimulationHistory {
     let mut c = ControllerKind::Lqr
@@ -106,9 +106,9 @@ fn waits_at_a_red_light_and_then_crosses() {
 
 #[test]
 fn steers_around_a_partially_blocking_object_within_the_drivable_area() {
-    use gapsim::env::geometry::{OrientedBox as Box2, Pose as P};
-    use gapsim::env::map::Path;
-    use gapsim::env::scenario::{AgentKind, AgentState, AgentTrack};
+    use gapsim_env::geometry::{OrientedBox as Box2, Pose as P};
+    use gapsim_env::map::Path;
+    use gapsim_env::scenario::{AgentKind, AgentState, AgentTrack};
     // A multi-lane road without vehicles; a 2 m x 1 m box 90 m ahead along the ego's lane
     // chain, reaching 0.9 m into the ego's lane from its right edge.
     let mut s = generate(ScenarioType::HighMagnitudeSpeed, 7).unwrap();
@@ -165,9 +165,9 @@ fn steers_around_a_partially_blocking_object_within_the_drivable_area() {
 
 #[test]
 fn never_picks_an_off_road_proposal_when_the_centre_line_is_safe() {
-    use gapsim::env::planner::{Planner, PlannerInput};
-    use gapsim::env::scenario::AgentState;
-    use gapsim::env::trajectory::Trajectory;
+    use gapsim_env::planner::{Planner, PlannerInput};
+    use gapsim_env::scenario::AgentState;
+    use gapsim_env::trajectory::Trajectory;
     for (t, seed) in [
         (ScenarioType::StartingRightTurn, 1),
         (ScenarioType::HighLateralAcceleration, 2),

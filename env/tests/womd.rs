@@ -3,21 +3,21 @@
 //! ego log replays through the kinematic model with perfect tracking, parallel lanes share
 //! roadblocks, and bad files get errors naming the field.
 
-use gapsim::env::dynamics::{ActuatorConfig, VehicleModel};
-use gapsim::env::map::{LaneKind, RoadblockKind};
-use gapsim::env::planner::LogReplay;
-use gapsim::env::scenario::womd::import_womd;
-use gapsim::env::scenario::{load_scenario, load_suite, save_scenario_json, save_suite, Suite};
-use gapsim::env::sim::{simulate, SimMode};
-use gapsim::env::tracker::{Controller, ControllerKind, PerfectTracking};
-use gapsim::env::trajectory::Trajectory;
+use gapsim_env::dynamics::{ActuatorConfig, VehicleModel};
+use gapsim_env::map::{LaneKind, RoadblockKind};
+use gapsim_env::planner::LogReplay;
+use gapsim_env::scenario::womd::import_womd;
+use gapsim_env::scenario::{load_scenario, load_suite, save_scenario_json, save_suite, Suite};
+use gapsim_env::sim::{simulate, SimMode};
+use gapsim_env::tracker::{Controller, ControllerKind, PerfectTracking};
+use gapsim_env::trajectory::Trajectory;
 use serde_json::Value;
 use std::path::PathBuf;
 
 fn fixture() -> PathBuf {
     let p = std::env::var_os("GAPSIM_SHARED")
         .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared"))
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared"))
         .join("womd_dev/test.json");
     assert!(
         p.is_file(),
@@ -57,7 +57,7 @@ fn fixture_imports_with_the_sdc_as_ego() {
     // tagged by the type criteria measured on the log: the SDC turns left at a T junction
     assert_eq!(
         s.scenario_type,
-        Some(gapsim::env::scenario::ScenarioType::StartingLeftTurn)
+        Some(gapsim_env::scenario::ScenarioType::StartingLeftTurn)
     );
     // The ego box centre of frame 10 equals the SDC position moved back to the rear axle.
     let raw: Value = serde_json::from_str(&std::fs::read_to_string(fixture()).unwrap()).unwrap();

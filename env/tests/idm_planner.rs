@@ -1,21 +1,21 @@
 //! nuPlan's IDM planner: follows its lane, stops behind a stopped lead and at a red light.
 
-use gapsim::env::dynamics::{ActuatorConfig, VehicleModel};
-use gapsim::env::geometry::{OrientedBox, Pose};
-use gapsim::env::map::LaneKind;
-use gapsim::env::planner::IdmPlanner;
-use gapsim::env::scenario::generate::{ego_box, generate};
-use gapsim::env::scenario::{LightState, Scenario, ScenarioType};
-use gapsim::env::sim::{simulate, SimMode, SimulationHistory};
-use gapsim::env::tracker::ControllerKind;
+use gapsim_env::dynamics::{ActuatorConfig, VehicleModel};
+use gapsim_env::geometry::{OrientedBox, Pose};
+use gapsim_env::map::LaneKind;
+use gapsim_env::planner::IdmPlanner;
+use gapsim_env::scenario::generate::{ego_box, generate};
+use gapsim_env::scenario::{LightState, Scenario, ScenarioType};
+use gapsim_env::sim::{simulate, SimMode, SimulationHistory};
+use gapsim_env::tracker::ControllerKind;
 
 fn run(
     t: ScenarioType,
     seed: u64,
     kind: ControllerKind,
 ) -> (
-    gapsim::env::scenario::Scenario,
-    gapsim::env::sim::SimulationHistory,
+    gapsim_env::scenario::Scenario,
+    gapsim_env::sim::SimulationHistory,
 ) {
     let s = generate(t, seed).unwrap();
     let mut c = kind

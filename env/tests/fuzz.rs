@@ -12,19 +12,19 @@
 mod fuzzing;
 
 use fuzzing::{cases, json_mutation, mutate_bytes, mutate_json, ByteEdit, JsonEdit};
-use gapsim::env::conformance::TrackingCase;
-use gapsim::env::dynamics::{ActuatorConfig, VehicleModel};
-use gapsim::env::metrics::case::MetricCase;
-use gapsim::env::metrics::closed_loop_score;
-use gapsim::env::planner::LogReplay;
-use gapsim::env::rl::EnvConfig;
-use gapsim::env::scenario::generate::generate;
-use gapsim::env::scenario::womd::import_womd;
-use gapsim::env::scenario::{
+use gapsim_env::conformance::TrackingCase;
+use gapsim_env::dynamics::{ActuatorConfig, VehicleModel};
+use gapsim_env::metrics::case::MetricCase;
+use gapsim_env::metrics::closed_loop_score;
+use gapsim_env::planner::LogReplay;
+use gapsim_env::rl::EnvConfig;
+use gapsim_env::scenario::generate::generate;
+use gapsim_env::scenario::womd::import_womd;
+use gapsim_env::scenario::{
     load_scenario, load_suite, save_scenario_json, save_suite, ScenarioType, Suite,
 };
-use gapsim::env::sim::{simulate, SimMode};
-use gapsim::env::tracker::ControllerKind;
+use gapsim_env::sim::{simulate, SimMode};
+use gapsim_env::tracker::ControllerKind;
 use proptest::prelude::*;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
@@ -32,7 +32,7 @@ use std::sync::OnceLock;
 fn shared(rel: &str) -> PathBuf {
     let p = std::env::var_os("GAPSIM_SHARED")
         .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared"))
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared"))
         .join(rel);
     assert!(
         p.is_file(),

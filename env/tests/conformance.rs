@@ -1,13 +1,13 @@
 //! nuPlan conformance: every case of `../shared/conformance` (nuPlan devkit goldens) must be
 //! reproduced within 1e-4 m and 1e-5 rad at every step, by all three controllers.
 
-use gapsim::env::conformance::run_directory;
+use gapsim_env::conformance::run_directory;
 use std::path::PathBuf;
 
 fn shared_conformance() -> PathBuf {
     let dir = std::env::var_os("GAPSIM_SHARED")
         .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared"))
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared"))
         .join("conformance");
     assert!(
         dir.is_dir(),
