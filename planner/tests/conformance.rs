@@ -9,7 +9,7 @@ use std::sync::{Mutex, MutexGuard};
 use std::time::Instant;
 
 use gapsim_planner::conformance;
-use gapsim_planner::model::state::{state_dropout_mask, StateAttentionEncoder};
+use gapsim_planner::model::sde::{state_dropout_mask, StateAttentionEncoder};
 use gapsim_planner::model::{self, imitation_loss, load_weights, save_weights};
 use gapsim_planner::{Batch, PlanTf, PlanTfConfig, PlannerError, Targets};
 use tch::nn::{self, OptimizerConfig};

@@ -8,7 +8,7 @@ use tch::{Kind, Tensor};
 
 use super::history::{gather_rows, history_features, scatter_rows, NatSequenceEncoder};
 use super::layers::{embedding, tap, Params, Taps};
-use super::state::EgoStateEncoder;
+use super::sde::EgoStateEncoder;
 use crate::batch::{Batch, AGENT_CATEGORIES};
 use crate::config::PlanTfConfig;
 

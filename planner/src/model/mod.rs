@@ -26,7 +26,7 @@ mod layers;
 pub mod loss;
 pub mod map;
 pub mod nat;
-pub mod state;
+pub mod sde;
 pub mod weights;
 
 use std::borrow::Borrow;
