@@ -6,7 +6,8 @@
 //! planners (PlanTF) behind the same trackers: planner x tracker x vehicle model.
 
 use crate::chart::bar_chart;
-use crate::simulate::{load_scenarios, run_suite, PlannerSpec, TorchThreads, TrackerSpec};
+use crate::specs::{PlannerSpec, TorchThreads, TrackerSpec};
+use crate::suite_run::{load_scenarios, run_suite};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use gapsim_env::dynamics::VehicleModel;

@@ -15,6 +15,8 @@ mod render;
 mod scenario;
 mod score;
 mod simulate;
+mod specs;
+mod suite_run;
 mod track;
 mod train_adapter;
 mod train_planner;

@@ -1,7 +1,8 @@
 //! `gapsim planner-table`: OLS / NR-CLS / R-CLS of planners behind trackers on suites, as
 //! one markdown table and a CSV (the PlanTF tables of docs/plantf.md).
 
-use crate::simulate::{load_scenarios, run_suite, PlannerSpec, TorchThreads, TrackerSpec};
+use crate::specs::{PlannerSpec, TorchThreads, TrackerSpec};
+use crate::suite_run::{load_scenarios, run_suite};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use gapsim_env::dynamics::VehicleModel;

@@ -101,7 +101,7 @@ pub fn render(args: RenderArgs) -> Result<ExitCode> {
         .clone()
         .unwrap_or_else(|| args.scenario.with_extension(ext));
     if let Some(tracker) = &args.tracker {
-        let tracker = crate::simulate::TrackerSpec::parse(tracker)?;
+        let tracker = crate::specs::TrackerSpec::parse(tracker)?;
         let model = VehicleModel::from_name(&args.vehicle_model).with_context(|| {
             format!(
                 "unknown --vehicle-model '{}': expected kinematic or dynamic",
@@ -113,7 +113,7 @@ pub fn render(args: RenderArgs) -> Result<ExitCode> {
             "idm" => SimMode::ClosedLoopReactive,
             other => bail!("unknown --agents '{other}': expected log or idm"),
         };
-        let mut planner = crate::simulate::PlannerSpec::parse(&args.planner)?.make()?;
+        let mut planner = crate::specs::PlannerSpec::parse(&args.planner)?.make()?;
         let mut controller = tracker.build(&model)?;
         let h = simulate(&s, planner.as_mut(), controller.as_mut(), mode)
             .with_context(|| format!("simulating {}", s.name))?;

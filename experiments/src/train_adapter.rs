@@ -3,7 +3,8 @@
 //! checkpoints.
 
 use crate::chart::{line_chart, Line};
-use crate::simulate::{load_scenarios, PlannerSpec};
+use crate::specs::PlannerSpec;
+use crate::suite_run::load_scenarios;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use gapsim_adapter::tracker::ENV_CONFIG_KEY;

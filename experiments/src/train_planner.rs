@@ -2,7 +2,8 @@
 //! a per-epoch CSV log, a loss-curve PNG and atomic checkpoints that resume exactly.
 
 use crate::chart::{line_chart, Line};
-use crate::simulate::{load_scenarios, run_suite, PlannerSpec, TrackerSpec};
+use crate::specs::{PlannerSpec, TrackerSpec};
+use crate::suite_run::{load_scenarios, run_suite};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use gapsim_env::dynamics::VehicleModel;
