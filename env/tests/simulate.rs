@@ -304,3 +304,35 @@ fn batches_are_identical_whatever_the_thread_count() {
         assert!(a == b, "results differ between 1 and 2 threads");
     }
 }
+
+/// The command line's and Python's mode and agents names map to the three modes; a bad name
+/// or open loop with IDM agents is an error that says which.
+#[test]
+fn mode_and_agents_names_give_the_modes() {
+    use gapsim_env::sim::{ModeNameError, AGENT_NAMES, MODE_NAMES};
+    assert_eq!(
+        (MODE_NAMES, AGENT_NAMES),
+        (["closed", "open"], ["log", "idm"])
+    );
+    assert_eq!(
+        SimMode::from_names("closed", "log"),
+        Ok(SimMode::ClosedLoopNonReactive)
+    );
+    assert_eq!(
+        SimMode::from_names("closed", "idm"),
+        Ok(SimMode::ClosedLoopReactive)
+    );
+    assert_eq!(SimMode::from_names("open", "log"), Ok(SimMode::OpenLoop));
+    assert_eq!(
+        SimMode::from_names("open", "idm"),
+        Err(ModeNameError::OpenWithIdm)
+    );
+    let e = SimMode::from_names("closed", "ghosts")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("unknown agents 'ghosts'"), "{e}");
+    let e = SimMode::from_names("sideways", "log")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("unknown mode 'sideways'"), "{e}");
+}

@@ -108,11 +108,8 @@ pub fn render(args: RenderArgs) -> Result<ExitCode> {
                 args.vehicle_model
             )
         })?;
-        let mode = match args.agents.as_str() {
-            "log" => SimMode::ClosedLoopNonReactive,
-            "idm" => SimMode::ClosedLoopReactive,
-            other => bail!("unknown --agents '{other}': expected log or idm"),
-        };
+        let mode = SimMode::from_names("closed", &args.agents)
+            .with_context(|| format!("--agents {}", args.agents))?;
         let mut planner = crate::specs::PlannerSpec::parse(&args.planner)?.make()?;
         let mut controller = tracker.build(&model)?;
         let h = simulate(&s, planner.as_mut(), controller.as_mut(), mode)

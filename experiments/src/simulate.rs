@@ -70,18 +70,8 @@ pub fn simulate(args: SimulateArgs) -> Result<ExitCode> {
             VehicleModel::NAMES.join(", ")
         )
     })?;
-    let reactive = match args.agents.as_str() {
-        "log" => false,
-        "idm" => true,
-        other => bail!("unknown --agents '{other}': expected log or idm"),
-    };
-    let mode = match (args.mode.as_str(), reactive) {
-        ("closed", false) => SimMode::ClosedLoopNonReactive,
-        ("closed", true) => SimMode::ClosedLoopReactive,
-        ("open", false) => SimMode::OpenLoop,
-        ("open", true) => bail!("--mode open replays the log: it takes --agents log"),
-        (other, _) => bail!("unknown --mode '{other}': expected closed or open"),
-    };
+    let mode = SimMode::from_names(&args.mode, &args.agents)
+        .with_context(|| format!("--mode {} --agents {}", args.mode, args.agents))?;
     let (suite_name, scenarios) = load_scenarios(&args.suite, args.seed, None)?;
     if scenarios.is_empty() {
         bail!("{suite_name}: no scenarios");

@@ -11,6 +11,7 @@ use gapsim_adapter::tracker::ENV_CONFIG_KEY;
 use gapsim_adapter::{DeviceChoice, PpoConfig, Trainer, UpdateStats};
 use gapsim_env::rl::{observation_layout, AutoresetMode, EnvConfig, VecEnv, REWARD_TERM_NAMES};
 use gapsim_env::scenario::write_atomic_bytes;
+use gapsim_env::sim::SimMode;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
@@ -242,11 +243,8 @@ fn learning_curve(log: &str, path: &Path) -> Result<()> {
 
 /// `gapsim train-adapter`.
 pub fn train(args: TrainArgs) -> Result<ExitCode> {
-    let reactive = match args.agents.as_str() {
-        "log" => false,
-        "idm" => true,
-        other => bail!("unknown --agents '{other}': expected log or idm"),
-    };
+    let reactive = SimMode::reactive_agents(&args.agents)
+        .with_context(|| format!("--agents {}", args.agents))?;
     let planner = PlannerSpec::parse_with_replan(&args.planner, args.replan_interval)?;
     let mut ppo = match args.preset.as_str() {
         "default" => PpoConfig::default(),

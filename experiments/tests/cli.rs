@@ -408,7 +408,7 @@ fn simulate_scores_a_scenario_and_writes_its_tables() {
     for (flag, value, message) in [
         ("--tracker", "pid", "unknown --tracker 'pid'"),
         ("--planner", "oracle", "unknown --planner 'oracle'"),
-        ("--agents", "ghosts", "unknown --agents 'ghosts'"),
+        ("--agents", "ghosts", "unknown agents 'ghosts'"),
         ("--vehicle-model", "boat", "unknown --vehicle-model 'boat'"),
         (
             "--torch-threads",

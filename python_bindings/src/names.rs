@@ -15,10 +15,7 @@ use std::sync::Arc;
 pub const PLANNER_NAMES: [&str; 3] = ["log-replay", "idm", "pdm-closed"];
 /// Tracker names of `simulate` (`rl:PATH` adapters need libtorch: use the command line).
 pub const TRACKER_NAMES: [&str; 3] = ["perfect", "lqr", "ilqr"];
-/// Agent modes: log replay (NR-CLS) or reactive IDM vehicles (R-CLS).
-pub const AGENT_NAMES: [&str; 2] = ["log", "idm"];
-/// Simulation modes: closed loop (CLS) or open loop (OLS).
-pub const MODE_NAMES: [&str; 2] = ["closed", "open"];
+pub use gapsim_env::sim::{AGENT_NAMES, MODE_NAMES};
 
 /// The planners selectable by name.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -88,20 +85,5 @@ pub fn vehicle_model(name: &str) -> PyResult<VehicleModel> {
 
 /// The simulation mode of an agents name and a mode name.
 pub fn sim_mode(agents: &str, mode: &str) -> PyResult<SimMode> {
-    match (mode, agents) {
-        ("closed", "log") => Ok(SimMode::ClosedLoopNonReactive),
-        ("closed", "idm") => Ok(SimMode::ClosedLoopReactive),
-        ("open", "log") => Ok(SimMode::OpenLoop),
-        ("open", "idm") => Err(value_error(
-            "agents 'idm' needs mode 'closed' (open loop replays the logs)",
-        )),
-        ("closed" | "open", other) => Err(value_error(format!(
-            "unknown agents '{other}': expected one of {}",
-            AGENT_NAMES.join(", ")
-        ))),
-        (other, _) => Err(value_error(format!(
-            "unknown mode '{other}': expected one of {}",
-            MODE_NAMES.join(", ")
-        ))),
-    }
+    SimMode::from_names(mode, agents).map_err(|e| value_error(e.to_string()))
 }

@@ -33,7 +33,48 @@ pub enum SimMode {
     ClosedLoopReactive,
 }
 
+/// Agent names, as the command line (`--agents`) and Python spell them: log replay (NR-CLS)
+/// or reactive IDM vehicles (R-CLS).
+pub const AGENT_NAMES: [&str; 2] = ["log", "idm"];
+/// Mode names (`--mode`): closed loop (CLS) or open loop (OLS).
+pub const MODE_NAMES: [&str; 2] = ["closed", "open"];
+
+/// Why a (mode, agents) name pair names no [`SimMode`].
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+pub enum ModeNameError {
+    /// Not one of [`AGENT_NAMES`].
+    #[error("unknown agents '{0}': expected one of log, idm")]
+    Agents(String),
+    /// Not one of [`MODE_NAMES`].
+    #[error("unknown mode '{0}': expected one of closed, open")]
+    Mode(String),
+    /// Open loop replays the logs: no IDM agents.
+    #[error("agents 'idm' needs mode 'closed' (open loop replays the logs)")]
+    OpenWithIdm,
+}
+
 impl SimMode {
+    /// The mode of a mode name (`closed`, `open`) and an agents name (`log`, `idm`).
+    pub fn from_names(mode: &str, agents: &str) -> Result<Self, ModeNameError> {
+        let reactive = Self::reactive_agents(agents)?;
+        match (mode, reactive) {
+            ("closed", false) => Ok(Self::ClosedLoopNonReactive),
+            ("closed", true) => Ok(Self::ClosedLoopReactive),
+            ("open", false) => Ok(Self::OpenLoop),
+            ("open", true) => Err(ModeNameError::OpenWithIdm),
+            (other, _) => Err(ModeNameError::Mode(other.to_owned())),
+        }
+    }
+
+    /// Whether an agents name (`log`, `idm`) makes the vehicles reactive.
+    pub fn reactive_agents(agents: &str) -> Result<bool, ModeNameError> {
+        match agents {
+            "log" => Ok(false),
+            "idm" => Ok(true),
+            other => Err(ModeNameError::Agents(other.to_owned())),
+        }
+    }
+
     /// The mode's name.
     pub fn name(&self) -> &'static str {
         match self {
