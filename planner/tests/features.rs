@@ -1198,3 +1198,22 @@ fn generated_scenario_features_stay_within_their_bounds() {
         "a junction scenario has several polygons near the ego"
     );
 }
+
+/// PlanTF's features are 10 Hz: a scenario at another rate is refused when its builder is
+/// made, with a message that says so, not featurised with the wrong time scale.
+#[test]
+fn a_scenario_that_is_not_10_hz_is_refused() {
+    let mut s = generate(ScenarioType::FollowingLaneWithLead, 3).unwrap();
+    s.dt_us = 50_000;
+    for (k, e) in s.ego.iter_mut().enumerate() {
+        e.time_us = k as i64 * 50_000;
+    }
+    let e = FeatureBuilder::new(&s, FeatureConfig::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("20.00 Hz") && e.contains("10 Hz"), "{e}");
+    assert!(matches!(
+        FeatureBuilder::new(&s, FeatureConfig::default()),
+        Err(PlannerError::Scenario { .. })
+    ));
+}

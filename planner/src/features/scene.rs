@@ -35,6 +35,9 @@ impl SceneFeatures {
     }
 }
 
+/// The frame step PlanTF's features assume [us] (10 Hz: its history, future and speeds).
+const FRAME_US: i64 = 100_000;
+
 /// The history the builder reads: ego states (oldest first, the last the current state)
 /// and agent rows aligned with them at the end.
 struct HistoryView<'a> {
@@ -64,6 +67,16 @@ impl FeatureBuilder {
     /// categories and sizes.
     pub fn new(scenario: &Scenario, config: FeatureConfig) -> Result<Self, PlannerError> {
         config.validate()?;
+        if scenario.dt_us != FRAME_US {
+            return Err(PlannerError::Scenario {
+                scenario: scenario.name.clone(),
+                problem: format!(
+                    "dt_us {} ({:.2} Hz): PlanTF's features are 10 Hz (dt_us {FRAME_US}); resample the log",
+                    scenario.dt_us,
+                    1e6 / scenario.dt_us as f64
+                ),
+            });
+        }
         let map = MapCache::new(&scenario.map, &scenario.route, config.points_per_side);
         let [length, width] = scenario.ego_size;
         Ok(Self {
