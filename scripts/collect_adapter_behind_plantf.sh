@@ -43,5 +43,8 @@ for t in lqr ilqr perfect; do
   add $E/hard-lr-$t log-replay - $t
 done
 add $E/hard-s2-lqr-rcls "$P" - lqr
-add $E/hard-s2-ilqr-rcls "$P" - ilqr
+# the dynamic bicycle (`--vehicle-model dynamic`; the planner label says so)
+add $E/dyn-s2-lqr "$P-dynamic" - lqr
+add $E/dyn-s2-ilqr "$P-dynamic" - ilqr
+add $E/dyn-s2-paper-s1 "$P-dynamic" 1 rl:paper
 python3 scripts/collect_closed_loop.py docs/results/adapter_behind_plantf.csv "${specs[@]}"
