@@ -7,22 +7,15 @@
 #[path = "../../env/tests/fuzzing/mod.rs"]
 mod fuzzing;
 
-use fuzzing::{cases, json_mutation, mutate_bytes, mutate_json, mutate_safetensors, ByteEdit};
+use fuzzing::{
+    cases, json_mutation, mutate_bytes, mutate_json, mutate_safetensors, scratch, ByteEdit,
+};
 use gapsim_adapter::tracker::ENV_CONFIG_KEY;
 use gapsim_adapter::{AdapterCheckpoint, Checkpoint, InferencePolicy, PpoConfig, Trainer};
 use gapsim_env::rl::{observation_layout, observation_size, EnvConfig};
 use proptest::prelude::*;
-use std::path::{Path, PathBuf};
-use std::sync::OnceLock;
 
-fn scratch() -> &'static Path {
-    static DIR: OnceLock<PathBuf> = OnceLock::new();
-    DIR.get_or_init(|| {
-        let d = std::env::temp_dir().join(format!("gapsim-adapter-fuzz-{}", std::process::id()));
-        std::fs::create_dir_all(&d).unwrap();
-        d
-    })
-}
+use std::sync::OnceLock;
 
 /// A small adapter checkpoint, as `train-adapter` writes one (with its env config).
 fn seed_checkpoint() -> &'static [u8] {

@@ -11,7 +11,7 @@
 
 mod fuzzing;
 
-use fuzzing::{cases, json_mutation, mutate_bytes, mutate_json, ByteEdit, JsonEdit};
+use fuzzing::{cases, json_mutation, mutate_bytes, mutate_json, scratch, ByteEdit, JsonEdit};
 use gapsim_env::conformance::TrackingCase;
 use gapsim_env::dynamics::{ActuatorConfig, VehicleModel};
 use gapsim_env::metrics::case::MetricCase;
@@ -40,16 +40,6 @@ fn shared(rel: &str) -> PathBuf {
         p.display()
     );
     p
-}
-
-/// A scratch folder for this test process.
-fn scratch() -> &'static Path {
-    static DIR: OnceLock<PathBuf> = OnceLock::new();
-    DIR.get_or_init(|| {
-        let d = std::env::temp_dir().join(format!("gapsim-fuzz-{}", std::process::id()));
-        std::fs::create_dir_all(&d).unwrap();
-        d
-    })
 }
 
 /// A generated scenario (short: 2 agents kept) as JSON and as a one-scenario suite.

@@ -759,6 +759,22 @@ fn train_adapter_resumes_to_the_uninterrupted_run_and_drives_as_a_tracker() {
     }
 }
 
+/// `gapsim simulate` of `scenario` behind the PlanTF checkpoint `ckpt` with perfect tracking
+/// into `out`; returns its scenarios.csv (the plans, as scores).
+fn perfect_tracking_plans(scenario: &Path, ckpt: &Path, out: &Path) -> String {
+    let o = gapsim()
+        .args(["simulate", "--suite"])
+        .arg(scenario)
+        .arg("--planner")
+        .arg(format!("plantf:{}", ckpt.display()))
+        .args(["--tracker", "perfect", "--out"])
+        .arg(out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    std::fs::read_to_string(out.join("scenarios.csv")).unwrap()
+}
+
 /// `train-planner` killed with SIGKILL mid-run (a checkpoint after every epoch) resumes with
 /// `--resume` to the uninterrupted run: the same log (less timings) and the same plans.
 #[test]
@@ -816,21 +832,11 @@ fn train_planner_killed_with_sigkill_resumes_to_the_uninterrupted_run() {
     assert_eq!(log.len(), 1 + 12, "header + 12 epochs: {log:?}");
     assert_eq!(log, epoch_log("killed"));
     let plan = |dir: &str| {
-        let out = d.join(format!("sim-{dir}"));
-        let o = gapsim()
-            .args(["simulate", "--suite"])
-            .arg(&scenario)
-            .arg("--planner")
-            .arg(format!(
-                "plantf:{}",
-                d.join(dir).join("checkpoint.safetensors").display()
-            ))
-            .args(["--tracker", "perfect", "--out"])
-            .arg(&out)
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        std::fs::read_to_string(out.join("scenarios.csv")).unwrap()
+        perfect_tracking_plans(
+            &scenario,
+            &d.join(dir).join("checkpoint.safetensors"),
+            &d.join(format!("sim-{dir}")),
+        )
     };
     assert_eq!(plan("straight"), plan("killed"));
 }
@@ -886,19 +892,7 @@ fn train_planner_resumes_and_its_checkpoint_plans_everywhere() {
     assert!(d.join("straight/log.csv").is_file() && d.join("straight/loss_curve.png").is_file());
     // the weights after the resumed run equal the uninterrupted run's (the header differs
     // only in timings): compare the files' tensor bytes through the planner
-    let plan = |ckpt: &Path, out: &str| {
-        let o = gapsim()
-            .args(["simulate", "--suite"])
-            .arg(&scenario)
-            .arg("--planner")
-            .arg(format!("plantf:{}", ckpt.display()))
-            .args(["--tracker", "perfect", "--out"])
-            .arg(d.join(out))
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        std::fs::read_to_string(d.join(out).join("scenarios.csv")).unwrap()
-    };
+    let plan = |ckpt: &Path, out: &str| perfect_tracking_plans(&scenario, ckpt, &d.join(out));
     assert_eq!(plan(&ckpt, "sim-a"), plan(&resumed, "sim-b"));
 
     let adapter = gapsim()

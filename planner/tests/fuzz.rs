@@ -9,25 +9,18 @@ mod common;
 #[path = "../../env/tests/fuzzing/mod.rs"]
 mod fuzzing;
 
-use fuzzing::{cases, json_mutation, mutate_bytes, mutate_json, mutate_safetensors, ByteEdit};
+use fuzzing::{
+    cases, json_mutation, mutate_bytes, mutate_json, mutate_safetensors, scratch, ByteEdit,
+};
 use gapsim_planner::checkpoint::{PlanTfHeader, WeightsFile};
 use gapsim_planner::conformance::read_batch;
 use gapsim_planner::plantf::PlanTfNetwork;
 use gapsim_planner::train::TrainConfig;
 use gapsim_planner::{FeatureConfig, PlanTf, PlanTfConfig};
 use proptest::prelude::*;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::{Mutex, OnceLock};
 use tch::{nn, Device};
-
-fn scratch() -> &'static Path {
-    static DIR: OnceLock<PathBuf> = OnceLock::new();
-    DIR.get_or_init(|| {
-        let d = std::env::temp_dir().join(format!("gapsim-planner-fuzz-{}", std::process::id()));
-        std::fs::create_dir_all(&d).unwrap();
-        d
-    })
-}
 
 fn tiny() -> PlanTfConfig {
     PlanTfConfig {

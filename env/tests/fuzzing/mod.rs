@@ -5,6 +5,8 @@
 
 use proptest::prelude::*;
 use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
 
 /// Cases per fuzz test: `GAPSIM_FUZZ_CASES` (`make fuzz` sets thousands), else 32.
 pub fn cases() -> u32 {
@@ -12,6 +14,16 @@ pub fn cases() -> u32 {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(32)
+}
+
+/// A scratch folder for this test process (created once).
+pub fn scratch() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let d = std::env::temp_dir().join(format!("gapsim-fuzz-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    })
 }
 
 /// One edit of a byte string, at `at` (taken modulo the length).
