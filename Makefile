@@ -78,6 +78,7 @@ demo: build
 lint:
 	cargo fmt --all -- --check
 	cargo clippy --workspace --all-targets --locked -- -D warnings
+	cargo clippy -p gapsim-experiments --locked --features count-allocations -- -D warnings
 
 test: venv lint
 	@log=$$(mktemp); trap 'rm -f $$log' EXIT; \
@@ -100,9 +101,12 @@ fuzz: venv
 
 bench: build
 	cargo bench -p gapsim-env --bench trackers --bench map --bench planners
-	$(GAPSIM) bench env
 	$(GAPSIM) bench train
 	$(GAPSIM) bench planner
+	# bench env counts allocations with the counting allocator, which the shipped binary
+	# leaves out; then the shipped binary back in target/release
+	cargo run --release --locked -p gapsim-experiments --features count-allocations -- bench env
+	cargo build --release --locked -p gapsim-experiments
 
 clean-venv:
 	rm -rf $(VENV)

@@ -202,15 +202,6 @@ impl Tracker for RlAdapter {
             .map_err(|e| Self::fail(e.to_string()))?;
         let u = [f64::from(self.action[0]), f64::from(self.action[1])];
         self.prev = u;
-        let a = &self.env.action;
-        let command = Command::new(u[0] * a.accel_scale, u[1] * a.steering_rate_scale);
-        Ok(if a.residual_lqr {
-            Command::new(
-                base.accel + command.accel,
-                base.steering_rate + command.steering_rate,
-            )
-        } else {
-            command
-        })
+        Ok(self.env.action.command(u, base))
     }
 }

@@ -70,12 +70,6 @@ impl EgoState {
         self.vx.hypot(self.vy)
     }
 
-    /// Body-frame velocity of the box centre: rear velocity + (0, d * yaw rate).
-    #[inline]
-    pub fn center_velocity(&self, rear_axle_to_center: f64) -> (f64, f64) {
-        (self.vx, self.vy + rear_axle_to_center * self.yaw_rate)
-    }
-
     /// Body-frame acceleration of the box centre as nuPlan derives it:
     /// x = ax + d yaw_rate^2 + d yaw_accel, y = ay (nuPlan adds both terms to x).
     #[inline]
@@ -133,7 +127,6 @@ mod tests {
         };
         let c = s.center(1.461);
         assert!((c.x - 1.0).abs() < 1e-12 && (c.y - 1.461).abs() < 1e-12);
-        assert_eq!(s.center_velocity(1.461), (3.0, 1.461 * 0.2));
         let (ax, ay) = s.center_acceleration(1.461);
         assert!((ax - (0.5 + 1.461 * 0.04 + 1.461 * 0.1)).abs() < 1e-12);
         assert_eq!(ay, 0.0);

@@ -6,10 +6,8 @@ use gapsim_env::dynamics::{Command, DynamicBicycle, KinematicBicycle, MotionMode
 use gapsim_env::state::EgoState;
 use gapsim_env::tracker::{IlqrTracker, LqrTracker, Tracker};
 use gapsim_env::trajectory::Trajectory;
-#[path = "common/counting_alloc.rs"]
-mod counting_alloc;
 
-use counting_alloc::{allocations, Counting};
+use gapsim_alloc_count::{allocations, Counting};
 
 #[global_allocator]
 static GLOBAL: Counting = Counting;

@@ -12,10 +12,8 @@ use gapsim_env::rl::{
 };
 use gapsim_env::scenario::generate::generate;
 use gapsim_env::scenario::{Scenario, ScenarioType};
-#[path = "common/counting_alloc.rs"]
-mod counting_alloc;
 
-use counting_alloc::{allocations, Counting};
+use gapsim_alloc_count::{allocations, Counting};
 use std::sync::Arc;
 
 #[global_allocator]

@@ -31,7 +31,8 @@ pub enum BenchCommand {
     },
     /// The vectorized tracking environment: env-steps per second at N = 1, 64, 1024 episodes
     /// (log replay planner, kinematic bicycle, observation and reward, autoreset included)
-    /// and allocations per step after warm-up.
+    /// and allocations per step after warm-up (counted when the command line is built with
+    /// its `count-allocations` feature, as `make bench` builds it).
     Env {
         /// Suite file (default: data/suites/synth-test14-random-seed0-n20.bin, generated if missing).
         #[arg(long)]
@@ -284,8 +285,18 @@ struct EnvFigure {
     num_envs: usize,
     steps: usize,
     seconds: f64,
-    allocations_per_step: f64,
+    /// `None` where the counting allocator is not installed.
+    allocations_per_step: Option<f64>,
     episodes: usize,
+}
+
+/// Allocations so far, where the counting allocator is installed (the `count-allocations`
+/// feature); the shipped binary runs on the system allocator and counts nothing.
+fn allocations() -> Option<u64> {
+    #[cfg(feature = "count-allocations")]
+    return Some(gapsim_alloc_count::allocations());
+    #[cfg(not(feature = "count-allocations"))]
+    None
 }
 
 fn bench_env(
@@ -346,9 +357,9 @@ fn measure_env(
             env.step(&actions)?;
         }
         let mut best = f64::INFINITY;
-        let (mut allocs, mut episodes) = (0u64, 0usize);
+        let (mut allocs, mut episodes) = (None, 0usize);
         for _ in 0..repeat.max(1) {
-            let (a0, t) = (crate::alloc_count::allocations(), Instant::now());
+            let (a0, t) = (allocations(), Instant::now());
             let mut ended = 0;
             for _ in 0..batches {
                 ended += env.step(&actions)?.finished.len();
@@ -356,7 +367,7 @@ fn measure_env(
             let s = t.elapsed().as_secs_f64();
             if s < best {
                 best = s;
-                allocs = crate::alloc_count::allocations() - a0;
+                allocs = a0.zip(allocations()).map(|(a0, a1)| a1 - a0);
                 episodes = ended;
             }
             refill(&mut actions);
@@ -365,7 +376,7 @@ fn measure_env(
             num_envs: n,
             steps: batches * n,
             seconds: best,
-            allocations_per_step: allocs as f64 / batches as f64,
+            allocations_per_step: allocs.map(|a| a as f64 / batches as f64),
             episodes,
         });
     }
@@ -389,7 +400,8 @@ fn print_env_figures(
                     f.steps,
                     f.seconds,
                     f.steps as f64 / f.seconds,
-                    f.allocations_per_step,
+                    f.allocations_per_step
+                        .map_or_else(|| "null".to_string(), |a| a.to_string()),
                     f.episodes
                 )
             })
@@ -409,13 +421,21 @@ fn print_env_figures(
             "N", "env-steps", "env-steps/s", "allocations/step", "episodes"
         );
         for f in figures {
+            let allocations = f
+                .allocations_per_step
+                .map_or_else(|| "-".to_string(), |a| format!("{a:.4}"));
             println!(
-                "  {:>6} {:>12} {:>14.0} {:>18.4} {:>9}",
+                "  {:>6} {:>12} {:>14.0} {:>18} {:>9}",
                 f.num_envs,
                 f.steps,
                 f.steps as f64 / f.seconds,
-                f.allocations_per_step,
+                allocations,
                 f.episodes
+            );
+        }
+        if allocations().is_none() {
+            println!(
+                "  (allocations are counted by a build with `--features count-allocations`, as `make bench` builds it)"
             );
         }
     }

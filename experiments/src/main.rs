@@ -1,6 +1,5 @@
 //! `gapsim`: the command line of the gapsim workspace.
 
-mod alloc_count;
 mod bench;
 mod bench_planner;
 mod chart;
@@ -24,8 +23,9 @@ mod train_planner;
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
+#[cfg(feature = "count-allocations")]
 #[global_allocator]
-static ALLOCATOR: alloc_count::Counting = alloc_count::Counting;
+static ALLOCATOR: gapsim_alloc_count::Counting = gapsim_alloc_count::Counting;
 
 /// gapsim: nuPlan-style closed-loop driving simulation for the imitation-gap study.
 #[derive(Parser)]

@@ -105,8 +105,9 @@ impl AdamW {
         self.params.iter().map(|p| (p.name.as_str(), &p.m, &p.v))
     }
 
-    /// Names of the parameters that decay.
-    pub fn decayed(&self) -> impl Iterator<Item = &str> {
+    /// Names of the parameters that decay (for the tests).
+    #[cfg(test)]
+    fn decayed(&self) -> impl Iterator<Item = &str> {
         self.params
             .iter()
             .filter(|p| p.decay)

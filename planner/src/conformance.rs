@@ -56,14 +56,6 @@ impl CaseReport {
     pub fn passed(&self) -> bool {
         !self.outputs.is_empty() && self.outputs.iter().all(|d| d.within)
     }
-
-    /// Largest output difference.
-    pub fn max_output_diff(&self) -> f64 {
-        self.outputs
-            .iter()
-            .map(|d| d.max_abs_diff)
-            .fold(0.0, |a, b| if b.is_nan() || b > a { b } else { a })
-    }
 }
 
 /// The results for every weights file of a fixture directory.

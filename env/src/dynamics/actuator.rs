@@ -83,11 +83,6 @@ impl ActuatorConfig {
             "a positive number",
         )
     }
-
-    /// True when the stage changes nothing.
-    pub fn is_identity(&self) -> bool {
-        *self == Self::default()
-    }
 }
 
 /// The per-episode actuator: saturates each command, then delays it by `delay_steps`.

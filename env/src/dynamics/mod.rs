@@ -36,6 +36,18 @@ impl Command {
     }
 }
 
+impl std::ops::Add for Command {
+    type Output = Self;
+
+    /// Component-wise sum (a residual on top of a base command).
+    fn add(self, other: Self) -> Self {
+        Self::new(
+            self.accel + other.accel,
+            self.steering_rate + other.steering_rate,
+        )
+    }
+}
+
 /// Propagates an ego state by one step under a command.
 pub trait MotionModel: Send + Sync {
     /// The state `dt_us` microseconds later, after applying `command` from `state`.

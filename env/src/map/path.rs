@@ -87,12 +87,4 @@ impl Path {
     pub fn lanes(&self) -> impl Iterator<Item = u32> + '_ {
         self.spans.iter().map(|sp| sp.lane)
     }
-
-    /// Arc length where `lane` starts on this path, if it is on it.
-    pub fn lane_start(&self, lane: u32) -> Option<f64> {
-        self.spans
-            .iter()
-            .find(|sp| sp.lane == lane)
-            .map(|sp| sp.start)
-    }
 }

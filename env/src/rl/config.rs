@@ -7,7 +7,7 @@
 use super::comfort_excess;
 use super::MAX_TRACKING_HORIZON;
 use super::{AutoresetMode, RlError};
-use crate::dynamics::{ActuatorConfig, VehicleModel};
+use crate::dynamics::{ActuatorConfig, Command, VehicleModel};
 use serde::{Deserialize, Serialize};
 
 /// How actions in [-1, 1] map to physical commands.
@@ -23,6 +23,20 @@ pub struct ActionConfig {
     /// drives exactly as LQR does. Left out of the configuration's JSON when off.
     #[serde(skip_serializing_if = "std::ops::Not::not")]
     pub residual_lqr: bool,
+}
+
+impl ActionConfig {
+    /// The command for the action `u` (each component in [-1, 1]): the scaled action, plus
+    /// `lqr` (LQR's command for the observed plan) where [`residual_lqr`](Self::residual_lqr)
+    /// is on; `lqr` is not read otherwise.
+    pub fn command(&self, u: [f64; 2], lqr: Command) -> Command {
+        let scaled = Command::new(u[0] * self.accel_scale, u[1] * self.steering_rate_scale);
+        if self.residual_lqr {
+            lqr + scaled
+        } else {
+            scaled
+        }
+    }
 }
 
 impl Default for ActionConfig {

@@ -426,15 +426,7 @@ impl VectorEnv for VecEnv {
                 f64::from(row[0]).clamp(-1.0, 1.0),
                 f64::from(row[1]).clamp(-1.0, 1.0),
             ];
-            let mut command = Command::new(u[0] * a.accel_scale, u[1] * a.steering_rate_scale);
-            if a.residual_lqr {
-                let base = self.slots[env].base_command();
-                command = Command::new(
-                    base.accel + command.accel,
-                    base.steering_rate + command.steering_rate,
-                );
-            }
-            *slot = (command, u);
+            *slot = (a.command(u, self.slots[env].base_command()), u);
         }
         self.checked_step()
     }

@@ -5,7 +5,9 @@
 //! the ego's logged lanes.
 
 use crate::geometry::{wrap_angle, Point, Polygon, Polyline};
-use crate::map::{Lane, LaneKind, Map, MapData, Roadblock, RoadblockKind, StopLine};
+use crate::map::{
+    AreaKind, DrivableArea, Lane, LaneKind, Map, MapData, Roadblock, RoadblockKind, StopLine,
+};
 use crate::state::EgoState;
 use crate::vehicle::VehicleParameters;
 use std::collections::{BTreeMap, HashMap};
@@ -16,6 +18,26 @@ use std::collections::{BTreeMap, HashMap};
 /// tracking, LQR, iLQR and the adapter all run an imported scenario to its last iteration.
 pub(crate) fn future_frames() -> usize {
     (2.0 * crate::tracker::IlqrParams::default().discretization_time / 0.1).round() as usize
+}
+
+/// Whether a lane that the data does not classify is an intersection connector: a short
+/// (under 50 m) lane that turns by more than 30 degrees.
+pub(crate) fn is_turning_connector(baseline: &Polyline) -> bool {
+    let turn = wrap_angle(baseline.heading_at(baseline.length()) - baseline.heading_at(0.0));
+    baseline.length() < 50.0 && turn.abs() > 30f64.to_radians()
+}
+
+/// Adds every lane's and connector's polygon to the drivable area.
+pub(crate) fn add_lane_areas(d: &mut MapData) {
+    for l in &d.lanes {
+        d.drivable.push(DrivableArea {
+            kind: match l.kind {
+                LaneKind::Lane => AreaKind::Lane,
+                LaneKind::Connector => AreaKind::Connector,
+            },
+            polygon: l.polygon(),
+        });
+    }
 }
 
 /// One logged track at 10 Hz: box-centre positions, global-frame velocities, headings and

@@ -30,14 +30,14 @@
 //!   acceleration and steering angle by finite differences of the log.
 
 use super::import::{
-    add_stop_line, dedup, ego_log, future_frames, group_roadblocks, infer_successors, infer_width,
-    neighbor_pairs, route_of, LoggedTrack,
+    add_lane_areas, add_stop_line, dedup, ego_log, future_frames, group_roadblocks,
+    infer_successors, infer_width, is_turning_connector, neighbor_pairs, route_of, LoggedTrack,
 };
 use super::{
     AgentKind, AgentState, AgentTrack, LightState, Metadata, Scenario, TrafficLightTrack,
     SCENARIO_FORMAT,
 };
-use crate::geometry::{wrap_angle, Point, Polygon, Polyline};
+use crate::geometry::{Point, Polygon, Polyline};
 use crate::map::{
     AreaKind, DrivableArea, Lane, LaneKind, LineKind, Map, MapData, MapLine, TrafficLight,
 };

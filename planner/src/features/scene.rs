@@ -17,12 +17,6 @@ use super::{light_code, steering_and_yaw_rate, FeatureConfig, Frame};
 use crate::error::PlannerError;
 
 impl SceneFeatures {
-    /// Builds the features of the simulation step `input` with `builder` (see
-    /// [`FeatureBuilder::build`]).
-    pub fn from_history(builder: &mut FeatureBuilder, input: &PlannerInput) -> Self {
-        builder.build(input)
-    }
-
     /// Builds a training sample at `frame` of `scenario`'s logs with a one-off builder
     /// (see [`FeatureBuilder::from_log`]; keep a builder to make several samples of one
     /// scenario).

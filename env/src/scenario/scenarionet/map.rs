@@ -22,10 +22,11 @@
 
 use super::value::{entries, field_err, get, id, join, number, points, req, string};
 use super::ImportError;
-use crate::geometry::{wrap_angle, Point, Polygon, Polyline};
+use crate::geometry::{Point, Polygon, Polyline};
 use crate::map::{AreaKind, DrivableArea, Lane, LaneKind, LineKind, MapData, MapLine};
 use crate::scenario::import::{
-    add_stop_line, dedup, group_roadblocks, infer_neighbors, infer_successors, infer_width,
+    add_lane_areas, add_stop_line, dedup, group_roadblocks, infer_neighbors, infer_successors,
+    infer_width, is_turning_connector,
 };
 use crate::scenario::scenarionet::pickle::Value;
 use std::collections::{BTreeMap, HashMap};
@@ -337,12 +338,7 @@ pub(crate) fn build_map(
             Some(c) => c,
             None if has_unstructured => false,
             None if nuscenes => l.polygon.is_none(),
-            None => {
-                let b = &l.baseline;
-                b.length() < 50.0
-                    && wrap_angle(b.heading_at(b.length()) - b.heading_at(0.0)).abs()
-                        > 30f64.to_radians()
-            }
+            None => is_turning_connector(&l.baseline),
         };
         l.connector = Some(connector);
         lane_of.insert(l.key.clone(), data.lanes.len() as u32);
@@ -435,14 +431,6 @@ pub(crate) fn build_map(
             .entry("road-surface holes (islands; drawn, not drivable)".into())
             .or_default() += holes;
     }
-    for l in &data.lanes {
-        data.drivable.push(DrivableArea {
-            kind: match l.kind {
-                LaneKind::Lane => AreaKind::Lane,
-                LaneKind::Connector => AreaKind::Connector,
-            },
-            polygon: l.polygon(),
-        });
-    }
+    add_lane_areas(&mut data);
     Ok(BuiltMap { data, lane_of })
 }

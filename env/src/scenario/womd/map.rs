@@ -77,15 +77,7 @@ pub(super) fn build_map(r: &Reader, root: &Value) -> Result<(MapData, Vec<i64>),
             _ => {}
         }
     }
-    for l in &data.lanes {
-        data.drivable.push(DrivableArea {
-            kind: match l.kind {
-                LaneKind::Lane => AreaKind::Lane,
-                LaneKind::Connector => AreaKind::Connector,
-            },
-            polygon: l.polygon(),
-        });
-    }
+    add_lane_areas(&mut data);
     Ok((data, lane_ids))
 }
 
@@ -96,9 +88,7 @@ pub(super) fn connect_lanes(d: &mut MapData) {
     infer_successors(d);
     // Connectors: short turning lanes.
     for lane in &mut d.lanes {
-        let b = &lane.baseline;
-        let turn = wrap_angle(b.heading_at(b.length()) - b.heading_at(0.0));
-        if b.length() < 50.0 && turn.abs() > 30f64.to_radians() {
+        if is_turning_connector(&lane.baseline) {
             lane.kind = LaneKind::Connector;
         }
     }

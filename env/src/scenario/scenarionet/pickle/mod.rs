@@ -99,16 +99,6 @@ impl ArrayData {
             Self::Int(v) => v.get(i).map(|&x| x as f64),
         }
     }
-
-    /// numpy's name of the dtype.
-    pub fn dtype_name(&self) -> &'static str {
-        match self {
-            Self::F64(_) => "float64",
-            Self::F32(_) => "float32",
-            Self::Bool(_) => "bool",
-            Self::Int(_) => "integer",
-        }
-    }
 }
 
 /// Why a pickle was refused.
