@@ -8,6 +8,11 @@ use crate::AdapterError;
 /// Most hidden layers [`PpoConfig::validate`] accepts (the presets have 2).
 pub const MAX_HIDDEN_LAYERS: usize = 8;
 
+/// Most env steps in one update's batch (`num_envs * num_steps`, checked by
+/// [`crate::Trainer`] before its rollout buffers are allocated; 2^22 steps of a 64-value
+/// observation are 1 GiB of f32), and so also the most steps per env in one rollout.
+pub const MAX_BATCH_STEPS: usize = 1 << 22;
+
 /// Widest hidden layer [`PpoConfig::validate`] accepts (the presets have 64): a corrupt
 /// checkpoint header cannot make the loader allocate gigabytes of weights.
 pub const MAX_HIDDEN_WIDTH: usize = 4096;
@@ -136,8 +141,11 @@ impl PpoConfig {
         if self.total_steps == 0 {
             return bad("total_steps", "must be positive");
         }
-        if self.num_steps == 0 {
-            return bad("num_steps", "must be positive");
+        if !(1..=MAX_BATCH_STEPS).contains(&self.num_steps) {
+            return bad(
+                "num_steps",
+                &format!("is {}, expected 1 to {MAX_BATCH_STEPS}", self.num_steps),
+            );
         }
         if !positive(self.learning_rate) {
             return bad("learning_rate", "must be positive and finite");

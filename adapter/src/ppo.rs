@@ -21,7 +21,7 @@ use serde::{Deserialize, Serialize};
 use tch::{Device, Kind, Tensor};
 
 use crate::checkpoint::{Checkpoint, CheckpointHeader};
-use crate::config::PpoConfig;
+use crate::config::{PpoConfig, MAX_BATCH_STEPS};
 use crate::gae::{gae, StepEnd};
 use crate::inference::deterministic_actions;
 use crate::normalizer::ObsNormalizer;
@@ -200,7 +200,16 @@ impl Trainer {
             }
         }
         let num_envs = env.num_envs();
-        let batch = num_envs * self.config.num_steps;
+        let batch = num_envs
+            .checked_mul(self.config.num_steps)
+            .filter(|&b| b <= MAX_BATCH_STEPS)
+            .ok_or_else(|| AdapterError::Config {
+                field: "num_steps",
+                problem: format!(
+                    "{num_envs} envs x {} steps exceed the {MAX_BATCH_STEPS} env steps one                      update may hold",
+                    self.config.num_steps
+                ),
+            })?;
         let minibatches = self.config.num_minibatches;
         if num_envs == 0 || !batch.is_multiple_of(minibatches) || batch / minibatches < 2 {
             return Err(AdapterError::Config {

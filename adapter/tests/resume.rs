@@ -2,6 +2,7 @@
 
 mod common;
 
+use gapsim_adapter::config::MAX_BATCH_STEPS;
 use gapsim_adapter::toy::TargetReaching;
 use gapsim_adapter::{
     AdapterError, Checkpoint, LogStd, PpoConfig, Trainer, UpdateStats, UpdateTiming,
@@ -136,6 +137,36 @@ fn mismatched_env_is_refused() {
         .to_string();
     assert!(
         err.contains("num_minibatches") && err.contains("2048"),
+        "{err}"
+    );
+    // a batch above MAX_BATCH_STEPS is refused before its rollout buffers are allocated:
+    // 32 envs x 2^22 steps (the most one env may run) would be 2^27 env steps
+    let mut trainer = Trainer::new(
+        PpoConfig {
+            num_steps: MAX_BATCH_STEPS,
+            ..common::toy_config(10_000)
+        },
+        1,
+        1,
+    )
+    .unwrap();
+    let err = trainer
+        .update(&mut common::toy_env())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("num_steps") && err.contains("32 envs x 4194304 steps exceed the 4194304"),
+        "{err}"
+    );
+    let err = PpoConfig {
+        num_steps: MAX_BATCH_STEPS + 1,
+        ..common::toy_config(10_000)
+    }
+    .validate()
+    .unwrap_err()
+    .to_string();
+    assert!(
+        err.contains("num_steps") && err.contains("expected 1 to 4194304"),
         "{err}"
     );
 }

@@ -3,7 +3,9 @@
 
 use gapsim_env::geometry::{OrientedBox, Polygon, Pose};
 use gapsim_env::map::{Map, MapData};
-use gapsim_env::scenario::generate::{ego_box, generate, generate_suite, rejection};
+use gapsim_env::scenario::generate::{
+    ego_box, generate, generate_suite, rejection, suite_size, MAX_PER_TYPE,
+};
 use gapsim_env::scenario::tag;
 use gapsim_env::scenario::{Scenario, ScenarioType};
 use proptest::prelude::*;
@@ -153,6 +155,21 @@ fn suites_regenerate_identically_whatever_the_thread_count() {
     );
     let c = generate_suite("synth-test14-random", 8, 1, &|_, _| {}).unwrap();
     assert!(a != c, "a different seed gave the same suite");
+}
+
+/// Suite sizes are bounded before anything is generated.
+#[test]
+fn suite_sizes_are_bounded() {
+    assert_eq!(
+        suite_size("synth-train", Some(MAX_PER_TYPE)).unwrap(),
+        10_000
+    );
+    for n in [0, MAX_PER_TYPE + 1, usize::MAX] {
+        let e = suite_size("synth-train", Some(n)).unwrap_err().to_string();
+        assert_eq!(e, format!("scenarios per type: {n}, expected 1 to 10000"));
+        let e = generate_suite("synth-train", 0, n, &|_, _| {}).unwrap_err();
+        assert!(e.to_string().contains("expected 1 to 10000"), "{e}");
+    }
 }
 
 /// Rebuilds `s`'s map with `edit` applied to its tables.

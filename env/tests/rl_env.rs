@@ -8,7 +8,7 @@ use gapsim_env::planner::{BatchPlanner, LogReplay, PlanError, Planner, PlannerIn
 use gapsim_env::rl::{
     observation_size, ActionConfig, AutoresetMode, DoneReason, EnvConfig, EnvPlanner, EpisodeOrder,
     ObservationConfig, Perturbation, PlanNoise, RewardWeights, RlError, TerminationConfig,
-    TrackingTarget, VecEnv, VectorEnv, REWARD_TERMS,
+    TrackingTarget, VecEnv, VectorEnv, MAX_NUM_ENVS, REWARD_TERMS,
 };
 use gapsim_env::scenario::generate::generate;
 use gapsim_env::scenario::{Scenario, ScenarioType};
@@ -445,6 +445,22 @@ fn bad_actions_are_rejected_naming_the_env() {
         .err()
         .unwrap();
     assert!(e.to_string().contains("`vehicle_model`") && e.to_string().contains("hovercraft"));
+    // the number of envs is bounded before anything is allocated for them
+    for n in [0, MAX_NUM_ENVS + 1, usize::MAX] {
+        let e = VecEnv::new(
+            small_suite(),
+            EnvPlanner::log_replay(),
+            n,
+            EnvConfig::default(),
+        )
+        .err()
+        .unwrap()
+        .to_string();
+        assert!(
+            e.contains("`num_envs`") && e.contains(&format!("is {n}, expected 1 to 65536")),
+            "{e}"
+        );
+    }
 }
 
 #[test]

@@ -137,3 +137,41 @@ fn resuming_a_weights_file_without_training_state_is_an_error() {
     let err = WeightsFile::read(&cut).err().unwrap().to_string();
     assert!(err.contains("cut.safetensors"), "{err}");
 }
+
+/// The batch size and the feature sizes are bounded before any sample is built.
+#[test]
+fn training_sizes_are_bounded() {
+    use gapsim_planner::train::MAX_TRAIN_BATCH;
+    for n in [0, MAX_TRAIN_BATCH + 1] {
+        let e = TrainConfig {
+            batch_size: n,
+            ..tiny()
+        }
+        .validate()
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("batch_size") && e.contains(&format!("is {n}, expected 1 to 1024")),
+            "{e}"
+        );
+    }
+    TrainConfig {
+        batch_size: MAX_TRAIN_BATCH,
+        ..tiny()
+    }
+    .validate()
+    .unwrap();
+    let features = |points_per_side: usize, history_steps: usize| {
+        let mut c = tiny();
+        c.features.points_per_side = points_per_side;
+        c.features.history_steps = history_steps;
+        c.validate().map_err(|e| e.to_string())
+    };
+    let e = features(1001, 21).unwrap_err();
+    assert!(
+        e.contains("points_per_side") && e.contains("2 to 1000, got 1001"),
+        "{e}"
+    );
+    let e = features(20, usize::MAX).unwrap_err();
+    assert!(e.contains("history_steps") && e.contains("1 to 101"), "{e}");
+}

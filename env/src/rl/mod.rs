@@ -31,7 +31,7 @@ pub use observation::{
 pub use reward::{
     comfort_excess, RewardInput, RewardTerms, MAX_TRACKING_HORIZON, REWARD_TERMS, REWARD_TERM_NAMES,
 };
-pub use vec_env::VecEnv;
+pub use vec_env::{VecEnv, MAX_NUM_ENVS};
 
 use thiserror::Error;
 

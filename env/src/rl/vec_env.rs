@@ -24,6 +24,10 @@ const PARALLEL_MIN_ENVS: usize = 16;
 /// Envs per rayon task.
 const ENVS_PER_TASK: usize = 8;
 
+/// Most environments one [`VecEnv`] holds (each keeps its episode's state, observation and
+/// buffers; checked before any is allocated).
+pub const MAX_NUM_ENVS: usize = 65_536;
+
 /// The vectorized tracking environment (see the module docs of [`crate::rl`]).
 pub struct VecEnv {
     scenarios: Arc<[Scenario]>,
@@ -54,10 +58,10 @@ impl VecEnv {
         config: EnvConfig,
     ) -> Result<Self, RlError> {
         config.validate()?;
-        if num_envs == 0 {
+        if !(1..=MAX_NUM_ENVS).contains(&num_envs) {
             return Err(RlError::Config {
                 field: "num_envs",
-                problem: "must be at least 1".into(),
+                problem: format!("is {num_envs}, expected 1 to {MAX_NUM_ENVS}"),
             });
         }
         if scenarios.is_empty() {

@@ -39,7 +39,11 @@ use gapsim_env::state::EgoState;
 use gapsim_env::vehicle::VehicleParameters;
 use serde::{Deserialize, Serialize};
 
+use crate::config::{MAX_FUTURE_STEPS, MAX_HISTORY_STEPS};
 use crate::error::PlannerError;
+
+/// Most points per polygon side (the released model has 20).
+pub const MAX_POINTS_PER_SIDE: usize = 1000;
 
 /// Sizes and ranges of the PlanTF features. The defaults are the released model's.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -88,16 +92,26 @@ impl FeatureConfig {
     pub fn validate(&self) -> Result<(), PlannerError> {
         let bad =
             |field: &'static str, problem: String| Err(PlannerError::Config { field, problem });
-        if self.history_steps < 1 {
-            return bad("history_steps", "must be at least 1".to_owned());
+        let (max_history, max_future) = (MAX_HISTORY_STEPS as usize, MAX_FUTURE_STEPS as usize);
+        if !(1..=max_history).contains(&self.history_steps) {
+            return bad(
+                "history_steps",
+                format!("must be 1 to {max_history}, got {}", self.history_steps),
+            );
         }
-        if self.future_steps < 1 {
-            return bad("future_steps", "must be at least 1".to_owned());
+        if !(1..=max_future).contains(&self.future_steps) {
+            return bad(
+                "future_steps",
+                format!("must be 1 to {max_future}, got {}", self.future_steps),
+            );
         }
-        if self.points_per_side < 2 {
+        if !(2..=MAX_POINTS_PER_SIDE).contains(&self.points_per_side) {
             return bad(
                 "points_per_side",
-                format!("must be at least 2, got {}", self.points_per_side),
+                format!(
+                    "must be 2 to {MAX_POINTS_PER_SIDE}, got {}",
+                    self.points_per_side
+                ),
             );
         }
         if !(self.map_radius.is_finite() && self.map_radius >= 0.0) {

@@ -67,6 +67,10 @@ pub struct TrainConfig {
     pub stream: Option<stream::StreamConfig>,
 }
 
+/// Largest `batch_size` (the presets use 32 and 128; one batch's activations and
+/// gradients live in memory together, so a typo cannot ask for the whole data set at once).
+pub const MAX_TRAIN_BATCH: usize = 1024;
+
 impl Default for TrainConfig {
     fn default() -> Self {
         Self::small()
@@ -128,13 +132,17 @@ impl TrainConfig {
     /// Checks the values.
     pub fn validate(&self) -> Result<(), PlannerError> {
         self.model.validate()?;
+        self.features.validate()?;
         let bad =
             |field: &'static str, problem: String| Err(PlannerError::Config { field, problem });
         if self.epochs == 0 {
             return bad("epochs", "must be at least 1".into());
         }
-        if self.batch_size == 0 {
-            return bad("batch_size", "must be at least 1".into());
+        if !(1..=MAX_TRAIN_BATCH).contains(&self.batch_size) {
+            return bad(
+                "batch_size",
+                format!("is {}, expected 1 to {MAX_TRAIN_BATCH}", self.batch_size),
+            );
         }
         let lr_ok =
             self.lr > 0.0 && self.lr.is_finite() && self.min_lr >= 0.0 && self.min_lr <= self.lr;

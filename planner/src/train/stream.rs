@@ -17,7 +17,7 @@ use std::thread::JoinHandle;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use gapsim_env::scenario::generate::{generate, mix, suite_jobs, suite_size};
+use gapsim_env::scenario::generate::{generate, mix, suite_jobs, suite_size, MAX_PER_TYPE};
 use gapsim_env::scenario::{Scenario, ScenarioType};
 
 use super::Dataset;
@@ -62,8 +62,13 @@ impl StreamConfig {
                 problem,
             })
         };
-        if self.per_type == 0 {
-            return bad("per_type must be at least 1".into());
+        for (name, n) in [
+            ("per_type", self.per_type),
+            ("val_per_type", self.val_per_type),
+        ] {
+            if !(1..=MAX_PER_TYPE).contains(&n) {
+                return bad(format!("{name} must be in 1..={MAX_PER_TYPE}, got {n}"));
+            }
         }
         if self.threads == 0 || self.threads > 256 {
             return bad(format!("threads must be in 1..=256, got {}", self.threads));
@@ -229,6 +234,26 @@ impl EpochStream {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn stream_sizes_are_bounded() {
+        StreamConfig::default().validate().unwrap();
+        for (per_type, val_per_type, field) in [
+            (0, 8, "per_type must be in 1..=10000, got 0"),
+            (10_001, 8, "per_type must be in 1..=10000, got 10001"),
+            (80, usize::MAX, "val_per_type must be in 1..=10000"),
+        ] {
+            let e = StreamConfig {
+                per_type,
+                val_per_type,
+                ..StreamConfig::default()
+            }
+            .validate()
+            .unwrap_err()
+            .to_string();
+            assert!(e.contains(field), "{e}");
+        }
+    }
 
     #[test]
     fn streamed_epochs_differ_and_avoid_the_evaluation_suites() {

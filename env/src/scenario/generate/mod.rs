@@ -54,7 +54,15 @@ pub enum GenerateError {
     /// Unknown suite name.
     #[error("unknown suite '{0}': expected synth-test14-random, synth-val14 or synth-train")]
     UnknownSuite(String),
+    /// A suite size out of range.
+    #[error("scenarios per type: {0}, expected 1 to {MAX_PER_TYPE}")]
+    PerType(usize),
 }
+
+/// Most scenarios per type of a generated suite (14 types: 140,000 scenarios, several
+/// GB in memory; checked before anything is generated, and well below the 1,000,003 seeds
+/// that each type's stream owns).
+pub const MAX_PER_TYPE: usize = 10_000;
 
 /// SplitMix64: derives independent seeds from (seed, stream).
 pub fn mix(seed: u64, stream: u64) -> u64 {
@@ -165,7 +173,10 @@ pub fn suite_size(name: &str, per_type_override: Option<usize>) -> Result<usize,
     match name {
         "synth-test14-random" => Ok(20),
         "synth-val14" => Ok(100),
-        "synth-train" => Ok(per_type_override.unwrap_or(300)),
+        "synth-train" => match per_type_override.unwrap_or(300) {
+            n @ 1..=MAX_PER_TYPE => Ok(n),
+            n => Err(GenerateError::PerType(n)),
+        },
         other => Err(GenerateError::UnknownSuite(other.to_owned())),
     }
 }
@@ -196,6 +207,9 @@ pub fn generate_suite(
     per_type: usize,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<Suite, GenerateError> {
+    if !(1..=MAX_PER_TYPE).contains(&per_type) {
+        return Err(GenerateError::PerType(per_type));
+    }
     let jobs = suite_jobs(name, seed, per_type);
     let total = jobs.len();
     let done = AtomicUsize::new(0);
