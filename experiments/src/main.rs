@@ -3,6 +3,7 @@
 mod bench;
 mod bench_planner;
 mod chart;
+mod conformance;
 mod generate;
 mod imitation_gap;
 mod import_scenarionet;
@@ -40,7 +41,7 @@ enum Command {
     /// Run one tracker conformance case through a controller and write the result.
     Track(track::TrackArgs),
     /// Run every conformance case of a folder against its expected files.
-    Conformance(track::ConformanceArgs),
+    Conformance(conformance::ConformanceArgs),
     /// Score a metric conformance case as nuPlan's metric code does (or check a folder of
     /// them against nuPlan's results).
     Score(score::ScoreArgs),
@@ -78,7 +79,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Track(args) => track::track(args),
-        Command::Conformance(args) => track::conformance(args),
+        Command::Conformance(args) => conformance::conformance(args),
         Command::Score(args) => score::score(args),
         Command::Bench(cmd) => bench::bench(cmd),
         Command::Generate(args) => generate::generate(args),

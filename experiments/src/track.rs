@@ -1,10 +1,8 @@
-//! `gapsim track` and `gapsim conformance`: nuPlan tracker conformance cases.
+//! `gapsim track`: one nuPlan tracker conformance case through a controller.
 
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use clap::Args;
-use gapsim_env::conformance::{
-    run_directory, TrackingCase, TrackingResult, HEADING_TOLERANCE, POSITION_TOLERANCE,
-};
+use gapsim_env::conformance::{TrackingCase, TrackingResult};
 use gapsim_env::dynamics::{ActuatorConfig, VehicleModel};
 use gapsim_env::tracker::ControllerKind;
 use std::path::PathBuf;
@@ -36,13 +34,6 @@ pub struct TrackArgs {
     /// Write the result here (gapsim-tracker-result/1) instead of standard output.
     #[arg(long)]
     out: Option<PathBuf>,
-}
-
-/// Arguments of `gapsim conformance`.
-#[derive(Args)]
-pub struct ConformanceArgs {
-    /// Folder holding NAME.json cases and NAME.CONTROLLER.expected.json results.
-    dir: PathBuf,
 }
 
 fn controller_kind(name: &str) -> Result<ControllerKind> {
@@ -83,53 +74,4 @@ pub fn track(args: TrackArgs) -> Result<ExitCode> {
         None => println!("{json}"),
     }
     Ok(ExitCode::SUCCESS)
-}
-
-/// `gapsim conformance`.
-pub fn conformance(args: ConformanceArgs) -> Result<ExitCode> {
-    let reports = run_directory(&args.dir)?;
-    if reports.is_empty() {
-        bail!("{}: no case files (NAME.json) found", args.dir.display());
-    }
-    println!(
-        "{:<32} {:<8} {:>14} {:>14} {:>6}  result",
-        "case", "ctrl", "max pos [m]", "max head [rad]", "step"
-    );
-    let mut failed = 0;
-    for r in &reports {
-        match &r.outcome {
-            Ok(d) => {
-                let verdict = if d.passes() { "ok" } else { "MISMATCH" };
-                println!(
-                    "{:<32} {:<8} {:>14.3e} {:>14.3e} {:>6}  {verdict}",
-                    r.case,
-                    r.controller.name(),
-                    d.max_position,
-                    d.max_heading,
-                    d.worst_step
-                );
-            }
-            Err(e) => println!(
-                "{:<32} {:<8} {:>14} {:>14} {:>6}  ERROR: {e}",
-                r.case,
-                r.controller.name(),
-                "-",
-                "-",
-                "-"
-            ),
-        }
-        if !r.passes() {
-            failed += 1;
-        }
-    }
-    println!(
-        "{} of {} case/controller pairs within {POSITION_TOLERANCE:e} m and {HEADING_TOLERANCE:e} rad",
-        reports.len() - failed,
-        reports.len()
-    );
-    Ok(if failed == 0 {
-        ExitCode::SUCCESS
-    } else {
-        ExitCode::FAILURE
-    })
 }
