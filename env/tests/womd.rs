@@ -130,6 +130,34 @@ fn parallel_lanes_share_a_roadblock() {
     assert_eq!(listed, (0..m.lanes.len() as u32).collect::<Vec<_>>());
 }
 
+/// The file has no intersection polygons; the importer infers one per junction of turning
+/// connectors (their convex hull), so that TTC widens there as nuPlan's INTERSECTION layer
+/// makes it.
+#[test]
+fn junctions_get_intersection_polygons() {
+    let s = import_womd(&fixture()).unwrap();
+    let m = &s.map;
+    assert_eq!(m.intersections.len(), 4, "the fixture's four junctions");
+    for (i, l) in m.lanes.iter().enumerate() {
+        match l.kind {
+            LaneKind::Connector => {
+                let k = l.intersection.expect("every connector of the fixture turns") as usize;
+                let mid = l.baseline.point_at(l.baseline.length() / 2.0);
+                assert!(m.intersections[k].contains(mid), "connector {i}");
+            }
+            LaneKind::Lane => assert_eq!(l.intersection, None, "lane {i}"),
+        }
+    }
+    // the ego's logged right turn passes through one
+    assert!(
+        s.ego.iter().any(|e| {
+            let c = e.center(1.461);
+            m.intersections.iter().any(|p| p.contains([c.x, c.y]))
+        }),
+        "the ego's turn is in no intersection"
+    );
+}
+
 #[test]
 fn scenario_round_trips_through_json_and_binary() {
     let s = import_womd(&fixture()).unwrap();

@@ -72,6 +72,41 @@ impl Polygon {
     pub fn bounds(&self) -> [f64; 4] {
         bounds_of(&self.vertices)
     }
+
+    /// The convex hull of `points` (Andrew's monotone chain), counter-clockwise, without
+    /// collinear or repeated vertices; fewer than 3 vertices when the points span no area.
+    pub fn convex_hull(points: &[Point]) -> Self {
+        let mut p: Vec<Point> = points.to_vec();
+        p.sort_by(|a, b| a[0].total_cmp(&b[0]).then(a[1].total_cmp(&b[1])));
+        p.dedup();
+        if p.len() < 3 {
+            return Self::new(p);
+        }
+        let cross = |o: Point, a: Point, b: Point| {
+            (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+        };
+        // the lower chain left to right, then the upper one right to left; each chain pops
+        // only its own points, and its last point is the next chain's first
+        let mut hull: Vec<Point> = Vec::with_capacity(2 * p.len());
+        let push = |hull: &mut Vec<Point>, q: Point, start: usize| {
+            while hull.len() >= start + 2
+                && cross(hull[hull.len() - 2], hull[hull.len() - 1], q) <= 0.0
+            {
+                hull.pop();
+            }
+            hull.push(q);
+        };
+        for &q in &p {
+            push(&mut hull, q, 0);
+        }
+        hull.pop();
+        let start = hull.len();
+        for &q in p.iter().rev() {
+            push(&mut hull, q, start);
+        }
+        hull.pop();
+        Self::new(hull)
+    }
 }
 
 /// An oriented rectangle: centre pose, length along the heading, width across.
@@ -148,6 +183,57 @@ mod tests {
         assert_eq!(sq.signed_distance([1.0, 2.0]), -1.0);
         assert_eq!(sq.signed_distance([6.0, 2.0]), 2.0);
         assert_eq!(sq.area(), 16.0);
+    }
+
+    #[test]
+    fn convex_hull_of_a_square_with_inner_and_edge_points() {
+        // the four corners, the centre, an edge midpoint and a repeated corner
+        let pts = [
+            [4.0, 4.0],
+            [2.0, 2.0],
+            [0.0, 0.0],
+            [2.0, 0.0],
+            [4.0, 0.0],
+            [0.0, 4.0],
+            [0.0, 0.0],
+        ];
+        let hull = Polygon::convex_hull(&pts);
+        assert_eq!(
+            hull.vertices,
+            vec![[0.0, 0.0], [4.0, 0.0], [4.0, 4.0], [0.0, 4.0]],
+            "counter-clockwise from the lowest-leftmost point, no collinear point"
+        );
+        assert_eq!(hull.area(), 16.0);
+        assert_eq!(
+            Polygon::convex_hull(&[[1.0, 1.0], [1.0, 1.0]])
+                .vertices
+                .len(),
+            1
+        );
+        assert_eq!(
+            Polygon::convex_hull(&[[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]])
+                .vertices
+                .len(),
+            2
+        );
+    }
+
+    proptest! {
+        #[test]
+        fn convex_hull_contains_its_points(pts in proptest::collection::vec((-50.0f64..50.0, -50.0f64..50.0), 3..40)) {
+            let pts: Vec<Point> = pts.into_iter().map(|(x, y)| [x, y]).collect();
+            let hull = Polygon::convex_hull(&pts);
+            let v = &hull.vertices;
+            prop_assume!(v.len() >= 3);
+            // every turn is to the left, and every point is inside or on the boundary
+            for i in 0..v.len() {
+                let (a, b, c) = (v[i], v[(i + 1) % v.len()], v[(i + 2) % v.len()]);
+                prop_assert!((b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]) > 0.0);
+            }
+            for p in &pts {
+                prop_assert!(hull.contains(*p) || hull.boundary_distance(*p) < 1e-9);
+            }
+        }
     }
 
     #[test]

@@ -23,8 +23,12 @@ pub(crate) fn future_frames() -> usize {
 /// Whether a lane that the data does not classify is an intersection connector: a short
 /// (under 50 m) lane that turns by more than 30 degrees.
 pub(crate) fn is_turning_connector(baseline: &Polyline) -> bool {
-    let turn = wrap_angle(baseline.heading_at(baseline.length()) - baseline.heading_at(0.0));
-    baseline.length() < 50.0 && turn.abs() > 30f64.to_radians()
+    baseline.length() < 50.0 && turn_of(baseline).abs() > 30f64.to_radians()
+}
+
+/// Heading change from a polyline's start to its end [rad], in (-pi, pi].
+fn turn_of(baseline: &Polyline) -> f64 {
+    wrap_angle(baseline.heading_at(baseline.length()) - baseline.heading_at(0.0))
 }
 
 /// Adds every lane's and connector's polygon to the drivable area.
@@ -567,6 +571,79 @@ pub(crate) fn group_roadblocks(d: &mut MapData, pairs: &[(u32, u32)]) {
     order_roadblocks(d);
 }
 
+/// Intersection polygons for a map whose data gives none: connectors that share an entry or
+/// an exit lane, or whose baselines come within their mean width of each other, form one
+/// junction, whose polygon is the convex hull of its connectors' areas when one of them
+/// turns by more than 30 degrees; each connector refers to its junction. The polygons go into `intersections` only (nuPlan's
+/// INTERSECTION layer: TTC's widening and the route extraction read it), not into the
+/// drivable area: a hull also covers the kerb corners that the turns go around. A map that
+/// has intersections already is left as it is.
+pub(crate) fn add_intersections(d: &mut MapData) {
+    if !d.intersections.is_empty() {
+        return;
+    }
+    let connectors: Vec<usize> = (0..d.lanes.len())
+        .filter(|&i| d.lanes[i].kind == LaneKind::Connector)
+        .collect();
+    let mut uf: Vec<usize> = (0..d.lanes.len()).collect();
+    for (k, &a) in connectors.iter().enumerate() {
+        for &b in &connectors[k + 1..] {
+            if connectors_meet(&d.lanes[a], &d.lanes[b]) {
+                join_sets(&mut uf, a, b);
+            }
+        }
+    }
+    let mut junction_of_root: BTreeMap<usize, usize> = BTreeMap::new();
+    let mut junctions: Vec<(Vec<u32>, Vec<Point>)> = Vec::new();
+    for &i in &connectors {
+        let root = set_root(&mut uf, i);
+        let j = *junction_of_root.entry(root).or_insert_with(|| {
+            junctions.push((Vec::new(), Vec::new()));
+            junctions.len() - 1
+        });
+        junctions[j].0.push(i as u32);
+        junctions[j].1.extend(d.lanes[i].polygon().vertices);
+    }
+    for (members, points) in junctions {
+        // connectors that only run straight on (lane splits, pieces of a straight road) make
+        // no junction
+        let turns = members
+            .iter()
+            .any(|&m| turn_of(&d.lanes[m as usize].baseline).abs() > 30f64.to_radians());
+        let hull = Polygon::convex_hull(&points);
+        if !turns || hull.vertices.len() < 3 {
+            continue;
+        }
+        let index = d.intersections.len() as u32;
+        for m in members {
+            d.lanes[m as usize].intersection = Some(index);
+        }
+        d.intersections.push(hull);
+    }
+}
+
+/// Whether two connectors belong to one junction: a shared entry or exit lane, or baselines
+/// closer than the connectors' mean width somewhere (sampled every metre).
+fn connectors_meet(a: &Lane, b: &Lane) -> bool {
+    if a.predecessors.iter().any(|x| b.predecessors.contains(x))
+        || a.successors.iter().any(|x| b.successors.contains(x))
+    {
+        return true;
+    }
+    let reach = (a.width + b.width) / 2.0;
+    let ([ax0, ay0, ax1, ay1], [bx0, by0, bx1, by1]) = (a.baseline.bounds(), b.baseline.bounds());
+    if ax0 > bx1 + reach || bx0 > ax1 + reach || ay0 > by1 + reach || by0 > ay1 + reach {
+        return false;
+    }
+    let n = (a.baseline.length().ceil() as usize).max(1);
+    (0..=n).any(|k| {
+        let p = a
+            .baseline
+            .point_at(a.baseline.length() * k as f64 / n as f64);
+        b.baseline.project(p).distance < reach
+    })
+}
+
 /// Orders each roadblock's lanes left to right, sets adjacent lanes as neighbours and the
 /// roadblocks' successors / predecessors from the lanes'.
 pub(crate) fn order_roadblocks(d: &mut MapData) {
@@ -637,6 +714,67 @@ mod tests {
             })
             .collect();
         Lane::offset(LaneKind::Lane, Polyline::new(pts), 3.5, None)
+    }
+
+    /// A connector along a quarter circle of `radius` around `centre` from angle `a0` to
+    /// `a1` (radians), 3.5 m wide.
+    fn arc(centre: Point, radius: f64, a0: f64, a1: f64) -> Lane {
+        let pts: Vec<Point> = (0..=12)
+            .map(|i| {
+                let a = a0 + (a1 - a0) * i as f64 / 12.0;
+                [centre[0] + radius * a.cos(), centre[1] + radius * a.sin()]
+            })
+            .collect();
+        Lane::offset(LaneKind::Connector, Polyline::new(pts), 3.5, None)
+    }
+
+    #[test]
+    fn turning_connectors_that_meet_make_one_intersection() {
+        use std::f64::consts::FRAC_PI_2;
+        // lane 0 ends at (0, 0) heading +x; connector 1 turns right from it, connector 2
+        // turns left from it; connector 3 turns far away; connector 4 runs straight on,
+        // alone (a lane split), and makes no junction
+        let mut d = MapData {
+            lanes: vec![
+                straight([-50.0, 0.0], [0.0, 0.0]),
+                arc([0.0, -10.0], 10.0, FRAC_PI_2, 0.0),
+                arc([0.0, 10.0], 10.0, -FRAC_PI_2, 0.0),
+                arc([200.0, -10.0], 10.0, FRAC_PI_2, 0.0),
+                {
+                    let mut l = straight([0.0, 100.0], [20.0, 100.0]);
+                    l.kind = LaneKind::Connector;
+                    l
+                },
+            ],
+            ..Default::default()
+        };
+        d.lanes[0].successors = vec![1, 2];
+        d.lanes[1].predecessors = vec![0];
+        d.lanes[2].predecessors = vec![0];
+        add_intersections(&mut d);
+        let ix: Vec<Option<u32>> = d.lanes.iter().map(|l| l.intersection).collect();
+        assert_eq!(ix, vec![None, Some(0), Some(0), Some(1), None]);
+        assert_eq!(d.intersections.len(), 2);
+        // the hull spans both turns' areas: x from 0 to 10 + 1.75 (the half width across the
+        // exits' ends), y from -10 to 10 (the exits' ends)
+        // (within 0.2 m: the sides are offset along each 7.5-degree chord's heading)
+        let [x0, y0, x1, y1] = d.intersections[0].bounds();
+        let near = |a: f64, b: f64| (a - b).abs() < 0.2;
+        assert!(near(x0, 0.0) && near(x1, 11.75), "{x0} {x1}");
+        assert!(near(y0, -10.0) && near(y1, 10.0), "{y0} {y1}");
+        for l in &d.lanes[1..3] {
+            assert!(l
+                .polygon()
+                .vertices
+                .iter()
+                .all(|&p| d.intersections[0].contains(p)
+                    || d.intersections[0].boundary_distance(p) < 1e-9));
+        }
+        assert!(!d.intersections[0].contains(d.lanes[3].baseline.point_at(5.0)));
+        // a map that has intersections keeps them
+        let before = d.clone();
+        add_intersections(&mut d);
+        assert_eq!(d, before);
     }
 
     #[test]

@@ -30,8 +30,9 @@
 //!   acceleration and steering angle by finite differences of the log.
 
 use super::import::{
-    add_lane_areas, add_stop_line, dedup, ego_log, future_frames, group_roadblocks,
-    infer_successors, infer_width, is_turning_connector, neighbor_pairs, route_of, LoggedTrack,
+    add_intersections, add_lane_areas, add_stop_line, dedup, ego_log, future_frames,
+    group_roadblocks, infer_successors, infer_width, is_turning_connector, neighbor_pairs,
+    route_of, LoggedTrack,
 };
 use super::{
     AgentKind, AgentState, AgentTrack, LightState, Metadata, Scenario, TrafficLightTrack,

@@ -25,8 +25,8 @@ use super::ImportError;
 use crate::geometry::{Point, Polygon, Polyline};
 use crate::map::{AreaKind, DrivableArea, Lane, LaneKind, LineKind, MapData, MapLine};
 use crate::scenario::import::{
-    add_lane_areas, add_stop_line, dedup, group_roadblocks, infer_neighbors, infer_successors,
-    infer_width, is_turning_connector,
+    add_intersections, add_lane_areas, add_stop_line, dedup, group_roadblocks, infer_neighbors,
+    infer_successors, infer_width, is_turning_connector,
 };
 use crate::scenario::scenarionet::pickle::Value;
 use std::collections::{BTreeMap, HashMap};
@@ -406,6 +406,7 @@ pub(crate) fn build_map(
         }
     }
     group_roadblocks(&mut data, &pairs);
+    add_intersections(&mut data);
 
     // Stop signs, road surface, lane areas.
     for p in stop_signs {

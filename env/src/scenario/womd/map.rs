@@ -94,4 +94,5 @@ pub(super) fn connect_lanes(d: &mut MapData) {
     }
     let pairs = neighbor_pairs(d);
     group_roadblocks(d, &pairs);
+    add_intersections(d);
 }
