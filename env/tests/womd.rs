@@ -132,7 +132,7 @@ fn parallel_lanes_share_a_roadblock() {
 
 /// The file has no intersection polygons; the importer infers one per junction of turning
 /// connectors (their convex hull), so that TTC widens there as nuPlan's INTERSECTION layer
-/// makes it.
+/// makes it, and makes the junctions' straight crossings connectors.
 #[test]
 fn junctions_get_intersection_polygons() {
     let s = import_womd(&fixture()).unwrap();
@@ -141,13 +141,36 @@ fn junctions_get_intersection_polygons() {
     for (i, l) in m.lanes.iter().enumerate() {
         match l.kind {
             LaneKind::Connector => {
-                let k = l.intersection.expect("every connector of the fixture turns") as usize;
+                let k = l
+                    .intersection
+                    .expect("every connector of the fixture turns")
+                    as usize;
                 let mid = l.baseline.point_at(l.baseline.length() / 2.0);
                 assert!(m.intersections[k].contains(mid), "connector {i}");
             }
             LaneKind::Lane => assert_eq!(l.intersection, None, "lane {i}"),
         }
     }
+    // lanes meet connectors only, never a lane and a connector at one end, as in nuPlan's
+    // maps (the junctions' straight crossings are connectors)
+    for (i, l) in m.lanes.iter().enumerate() {
+        for (end, edges) in [
+            ("successors", &l.successors),
+            ("predecessors", &l.predecessors),
+        ] {
+            let kinds: Vec<LaneKind> = edges.iter().map(|&j| m.lane(j).kind).collect();
+            assert!(
+                !(kinds.contains(&LaneKind::Lane) && kinds.contains(&LaneKind::Connector)),
+                "lane {i}'s {end} mix lanes and connectors"
+            );
+        }
+    }
+    assert!(
+        m.lanes.iter().any(|l| l.kind == LaneKind::Connector
+            && (l.baseline.heading_at(l.baseline.length()) - l.baseline.heading_at(0.0)).abs()
+                < 0.1),
+        "no straight crossing became a connector"
+    );
     // the ego's logged right turn passes through one
     assert!(
         s.ego.iter().any(|e| {

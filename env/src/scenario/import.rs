@@ -31,6 +31,36 @@ fn turn_of(baseline: &Polyline) -> f64 {
     wrap_angle(baseline.heading_at(baseline.length()) - baseline.heading_at(0.0))
 }
 
+/// Makes the straight crossings of junctions connectors, as nuPlan's maps have them: an
+/// ordinary lane shorter than 50 m that leaves a lane beside a connector (or enters one
+/// beside a connector) crosses the junction. Without this a lane ends in both a lane and a
+/// connector, which nuPlan's speed-limit metric cannot score (its assert) and its maps
+/// never have. Lanes that follow each other along a road stay joined directly.
+pub(crate) fn mark_straight_crossings(d: &mut MapData) {
+    let mut crossing = vec![false; d.lanes.len()];
+    for l in d.lanes.iter().filter(|l| l.kind == LaneKind::Lane) {
+        for edges in [&l.successors, &l.predecessors] {
+            let beside_connector = edges
+                .iter()
+                .any(|&j| d.lanes[j as usize].kind == LaneKind::Connector);
+            if !beside_connector {
+                continue;
+            }
+            for &j in edges {
+                let other = &d.lanes[j as usize];
+                if other.kind == LaneKind::Lane && other.baseline.length() < 50.0 {
+                    crossing[j as usize] = true;
+                }
+            }
+        }
+    }
+    for (l, c) in d.lanes.iter_mut().zip(crossing) {
+        if c {
+            l.kind = LaneKind::Connector;
+        }
+    }
+}
+
 /// Adds every lane's and connector's polygon to the drivable area.
 pub(crate) fn add_lane_areas(d: &mut MapData) {
     for l in &d.lanes {

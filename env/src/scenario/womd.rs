@@ -31,8 +31,8 @@
 
 use super::import::{
     add_intersections, add_lane_areas, add_stop_line, dedup, ego_log, future_frames,
-    group_roadblocks, infer_successors, infer_width, is_turning_connector, neighbor_pairs,
-    route_of, LoggedTrack,
+    group_roadblocks, infer_successors, infer_width, is_turning_connector, mark_straight_crossings,
+    neighbor_pairs, route_of, LoggedTrack,
 };
 use super::{
     AgentKind, AgentState, AgentTrack, LightState, Metadata, Scenario, TrafficLightTrack,

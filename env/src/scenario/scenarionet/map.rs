@@ -26,7 +26,7 @@ use crate::geometry::{Point, Polygon, Polyline};
 use crate::map::{AreaKind, DrivableArea, Lane, LaneKind, LineKind, MapData, MapLine};
 use crate::scenario::import::{
     add_intersections, add_lane_areas, add_stop_line, dedup, group_roadblocks, infer_neighbors,
-    infer_successors, infer_width, is_turning_connector,
+    infer_successors, infer_width, is_turning_connector, mark_straight_crossings,
 };
 use crate::scenario::scenarionet::pickle::Value;
 use std::collections::{BTreeMap, HashMap};
@@ -380,6 +380,10 @@ pub(crate) fn build_map(
         }
     } else {
         infer_successors(&mut data);
+    }
+    if !has_unstructured && !nuscenes {
+        // connectors by the WOMD importer's geometric rule: their straight crossings too
+        mark_straight_crossings(&mut data);
     }
 
     // Roadblocks: lanes through their neighbours, then connectors by where they lead.

@@ -81,7 +81,8 @@ pub(super) fn build_map(r: &Reader, root: &Value) -> Result<(MapData, Vec<i64>),
     Ok((data, lane_ids))
 }
 
-/// Successors from the geometry; short turning lanes become connectors; roadblocks of the
+/// Successors from the geometry; short turning lanes and the straight crossings beside them
+/// become connectors; roadblocks of the
 /// lanes that run side by side (the file gives no neighbours) and of the connectors between
 /// the same roadblocks, whose adjacent lanes become neighbours.
 pub(super) fn connect_lanes(d: &mut MapData) {
@@ -92,6 +93,7 @@ pub(super) fn connect_lanes(d: &mut MapData) {
             lane.kind = LaneKind::Connector;
         }
     }
+    mark_straight_crossings(d);
     let pairs = neighbor_pairs(d);
     group_roadblocks(d, &pairs);
     add_intersections(d);
