@@ -9,9 +9,11 @@ mod imitation_gap;
 mod import_scenarionet;
 mod import_womd;
 mod malloc;
+mod merge_shards;
 mod planner_table;
 mod plantf_conformance;
 mod render;
+mod run_output;
 mod scenario;
 mod score;
 mod simulate;
@@ -56,6 +58,8 @@ enum Command {
     ImportScenarionet(import_scenarionet::ImportScenarioNetArgs),
     /// Run a suite in closed loop (CLS) or open loop (OLS) and score it as nuPlan does.
     Simulate(simulate::SimulateArgs),
+    /// Join the shards of a sharded simulate run (`simulate --shard I/N`) into one run's files.
+    MergeShards(merge_shards::MergeShardsArgs),
     /// The imitation-gap table: log replay (and frozen planners such as PlanTF) behind perfect
     /// tracking, LQR, iLQR and the RL adapter.
     ImitationGap(imitation_gap::GapArgs),
@@ -87,6 +91,7 @@ fn main() -> ExitCode {
         Command::ImportScenarionet(args) => import_scenarionet::import_scenarionet(args),
         Command::Scenario(cmd) => scenario::scenario(cmd),
         Command::Simulate(args) => simulate::simulate(args),
+        Command::MergeShards(args) => merge_shards::merge(args),
         Command::Render(args) => render::render(args),
         Command::TrainAdapter(args) => train_adapter::train(args),
         Command::ImitationGap(args) => imitation_gap::imitation_gap(args),

@@ -1,6 +1,7 @@
 //! `gapsim simulate`: a suite x planner x tracker x vehicle model run, scored with nuPlan's
 //! CLS (closed loop) or OLS (open loop).
 
+use crate::run_output::{parse_shard, shard_range, RunConfig, RunRecord, ShardFile, SHARD_FORMAT};
 use crate::specs::{PlannerSpec, TorchThreads, TrackerSpec};
 use crate::suite_run::{load_scenarios, run_suite};
 use anyhow::{bail, Context, Result};
@@ -8,7 +9,6 @@ use clap::Args;
 use gapsim_env::dynamics::VehicleModel;
 use gapsim_env::sim::SimMode;
 use std::collections::BTreeMap;
-use std::fmt::Write as _;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -39,23 +39,19 @@ pub struct SimulateArgs {
     /// closed (CLS, the default) or open (the ego follows the log; OLS).
     #[arg(long, default_value = "closed")]
     mode: String,
-    /// Write scenarios.csv and summary.json here.
+    /// Write scenarios.csv, summary.json and timing.json here (with --shard: shard.json).
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Run only shard I of N of the suite (0 <= I < N; contiguous, in suite order) and
+    /// write its shard.json into --out; `gapsim merge-shards` joins the shards into the
+    /// files one run writes, byte for byte.
+    #[arg(long, value_name = "I/N")]
+    shard: Option<String>,
     /// Suite seed when the suite is given by name.
     #[arg(long, default_value_t = 0)]
     seed: u64,
     #[command(flatten)]
     torch: TorchThreads,
-}
-
-/// A CSV field, quoted where it holds a comma, a quote or a newline.
-fn csv_field(s: &str) -> String {
-    if s.contains([',', '"', '\n']) {
-        format!("\"{}\"", s.replace('"', "\"\""))
-    } else {
-        s.to_owned()
-    }
 }
 
 /// `gapsim simulate`.
@@ -72,10 +68,26 @@ pub fn simulate(args: SimulateArgs) -> Result<ExitCode> {
     })?;
     let mode = SimMode::from_names(&args.mode, &args.agents)
         .with_context(|| format!("--mode {} --agents {}", args.mode, args.agents))?;
-    let (suite_name, scenarios) = load_scenarios(&args.suite, args.seed, None)?;
+    let (suite_name, mut scenarios) = load_scenarios(&args.suite, args.seed, None)?;
     if scenarios.is_empty() {
         bail!("{suite_name}: no scenarios");
     }
+    let suite_scenarios = scenarios.len();
+    let shard = match &args.shard {
+        Some(spec) => {
+            let (i, n) = parse_shard(spec)?;
+            if n > suite_scenarios {
+                bail!("--shard {spec}: {suite_name} has only {suite_scenarios} scenarios");
+            }
+            if args.out.is_none() {
+                bail!("--shard needs --out (the folder of the shard's shard.json)");
+            }
+            let range = shard_range(i, n, suite_scenarios);
+            scenarios = scenarios.drain(range.clone()).collect();
+            Some((i, n, range.start))
+        }
+        None => None,
+    };
     let run = run_suite(&scenarios, &planner, &tracker, &model, mode, "simulating")?;
     let (rows, final_score, wall) = (&run.rows, run.final_score, run.wall_s);
     let mut per_type: BTreeMap<String, (f64, usize)> = BTreeMap::new();
@@ -137,61 +149,40 @@ pub fn simulate(args: SimulateArgs) -> Result<ExitCode> {
     }
 
     if let Some(dir) = &args.out {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-        let names: Vec<&str> = rows
-            .iter()
-            .find(|r| r.error.is_none())
-            .map(|r| r.metrics.iter().map(|m| m.0).collect())
-            .unwrap_or_default();
-        let mut csv = String::new();
-        let _ = writeln!(
-            csv,
-            "scenario,scenario_type,{},score,error",
-            names.join(",")
-        );
-        for r in rows {
-            let metric_cells: Vec<String> = if r.metrics.is_empty() {
-                vec![String::new(); names.len()]
-            } else {
-                r.metrics.iter().map(|m| format!("{}", m.1)).collect()
-            };
-            let _ = writeln!(
-                csv,
-                "{},{},{},{},{}",
-                csv_field(&r.name),
-                r.scenario_type,
-                metric_cells.join(","),
-                r.score.map(|s| s.to_string()).unwrap_or_default(),
-                csv_field(r.error.as_deref().unwrap_or(""))
-            );
+        let config = RunConfig {
+            suite: suite_name,
+            planner: args.planner.clone(),
+            tracker: args.tracker.clone(),
+            vehicle_model: model.name().to_owned(),
+            agents: args.agents.clone(),
+            mode: mode.name().to_owned(),
+        };
+        let record = RunRecord::of_run(&run, config, label);
+        match shard {
+            Some((shard, shards, first)) => {
+                let file = ShardFile {
+                    format: SHARD_FORMAT.to_owned(),
+                    shard,
+                    shards,
+                    suite_scenarios,
+                    first,
+                    run: record,
+                };
+                std::fs::create_dir_all(dir)
+                    .with_context(|| format!("cannot create {}", dir.display()))?;
+                let path = dir.join("shard.json");
+                gapsim_env::atomic_file::write(&path, serde_json::to_string(&file)?.as_bytes())
+                    .with_context(|| format!("cannot write {}", path.display()))?;
+                println!("wrote {}", path.display());
+            }
+            None => {
+                record.write(dir)?;
+                println!(
+                    "wrote {}/scenarios.csv, summary.json and timing.json",
+                    dir.display()
+                );
+            }
         }
-        gapsim_env::scenario::write_atomic_bytes(&dir.join("scenarios.csv"), csv.as_bytes())?;
-        let per_type_json: serde_json::Map<String, serde_json::Value> = per_type
-            .iter()
-            .map(|(t, (sum, n))| (t.clone(), serde_json::json!(100.0 * sum / *n as f64)))
-            .collect();
-        let summary = serde_json::json!({
-            "final_score": final_score,
-            "score_kind": label,
-            "per_type": per_type_json,
-            "scenarios": rows.len(),
-            "failed": failed,
-            "config": {
-                "suite": suite_name,
-                "planner": args.planner,
-                "tracker": args.tracker,
-                "vehicle_model": model.name(),
-                "agents": args.agents,
-                "mode": mode.name(),
-            },
-            "wall_time_s": wall,
-            "plan_consistency": consistency,
-        });
-        gapsim_env::scenario::write_atomic_bytes(
-            &dir.join("summary.json"),
-            serde_json::to_string_pretty(&summary)?.as_bytes(),
-        )?;
-        println!("wrote {}/scenarios.csv and summary.json", dir.display());
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -37,6 +37,15 @@ pub struct SuiteRun {
     pub wall_s: f64,
     /// How much consecutive plans disagreed, over the scenarios that ran.
     pub plan_consistency: PlanConsistency,
+    /// The same per scenario, in suite order (`None` where it failed), for sharded runs.
+    pub consistency: Vec<Option<PlanConsistency>>,
+}
+
+/// nuPlan's final score of scenario scores in suite order (a failed scenario, `None`,
+/// scores 0), in [0, 100].
+pub fn final_score(scores: impl ExactSizeIterator<Item = Option<f64>>) -> f64 {
+    let n = scores.len().max(1) as f64;
+    100.0 * scores.map(|s| s.unwrap_or(0.0)).sum::<f64>() / n
 }
 
 impl SuiteRun {
@@ -119,6 +128,7 @@ pub fn run_suite(
     let wall_s = start.elapsed().as_secs_f64();
     // merged in suite order: the same sums on any thread count
     let mut plan_consistency = PlanConsistency::default();
+    let mut per_scenario = Vec::with_capacity(scenarios.len());
     let rows: Vec<Row> = scenarios
         .iter()
         .zip(results)
@@ -127,6 +137,7 @@ pub fn run_suite(
             match r {
                 Ok(((metrics, score), consistency)) => {
                     plan_consistency.merge(&consistency);
+                    per_scenario.push(Some(consistency));
                     Row {
                         name: s.name.clone(),
                         scenario_type,
@@ -135,24 +146,26 @@ pub fn run_suite(
                         error: None,
                     }
                 }
-                Err(e) => Row {
-                    name: s.name.clone(),
-                    scenario_type,
-                    metrics: vec![],
-                    score: None,
-                    error: Some(e.to_string()),
-                },
+                Err(e) => {
+                    per_scenario.push(None);
+                    Row {
+                        name: s.name.clone(),
+                        scenario_type,
+                        metrics: vec![],
+                        score: None,
+                        error: Some(e.to_string()),
+                    }
+                }
             }
         })
         .collect();
-    // nuPlan's summary: a failed scenario scores 0.
-    let final_score =
-        100.0 * rows.iter().map(|r| r.score.unwrap_or(0.0)).sum::<f64>() / rows.len().max(1) as f64;
+    let final_score = final_score(rows.iter().map(|r| r.score));
     Ok(SuiteRun {
         rows,
         final_score,
         wall_s,
         plan_consistency,
+        consistency: per_scenario,
     })
 }
 

@@ -1092,3 +1092,118 @@ fn score_matches_nuplan_on_the_shared_cases_and_fails_on_a_mismatch() {
             < 1.0
     );
 }
+
+/// A sharded simulate run, merged, writes the bytes one run writes (scenarios.csv and
+/// summary.json), for log and IDM agents; the merge refuses a missing shard, a shard given
+/// twice and a shard of another run.
+#[test]
+fn sharded_simulate_merges_to_the_single_run_byte_for_byte() {
+    let d = scratch_dir("shards");
+    let gen = gapsim()
+        .args([
+            "generate",
+            "--suite",
+            "synth-train",
+            "--per-type",
+            "1",
+            "--out",
+        ])
+        .arg(&d)
+        .output()
+        .unwrap();
+    assert!(
+        gen.status.success(),
+        "{}",
+        String::from_utf8_lossy(&gen.stderr)
+    );
+    let suite = d.join("synth-train-seed0-n1.bin");
+    assert!(suite.is_file());
+    let simulate = |agents: &str, shard: Option<&str>, out: &Path| {
+        let mut c = gapsim();
+        c.arg("simulate")
+            .arg("--suite")
+            .arg(&suite)
+            .args(["--tracker", "lqr", "--agents", agents, "--out"])
+            .arg(out);
+        if let Some(s) = shard {
+            c.args(["--shard", s]);
+        }
+        let o = c.output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    let merge = |shards: &[PathBuf], out: &Path| {
+        gapsim()
+            .arg("merge-shards")
+            .args(shards)
+            .arg("--out")
+            .arg(out)
+            .output()
+            .unwrap()
+    };
+    for agents in ["log", "idm"] {
+        let whole = d.join(format!("whole-{agents}"));
+        simulate(agents, None, &whole);
+        let shards: Vec<PathBuf> = (0..3)
+            .map(|i| {
+                let dir = d.join(format!("shard-{agents}-{i}"));
+                simulate(agents, Some(&format!("{i}/3")), &dir);
+                dir
+            })
+            .collect();
+        let merged = d.join(format!("merged-{agents}"));
+        // any order
+        let o = merge(
+            &[shards[2].clone(), shards[0].clone(), shards[1].clone()],
+            &merged,
+        );
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        for file in ["scenarios.csv", "summary.json"] {
+            let a = std::fs::read(whole.join(file)).unwrap();
+            let b = std::fs::read(merged.join(file)).unwrap();
+            assert!(a == b, "{agents}: {file} differs from the single run's");
+        }
+        let csv = std::fs::read_to_string(merged.join("scenarios.csv")).unwrap();
+        assert_eq!(csv.lines().count(), 15, "14 scenarios and the header");
+        // a missing shard, a shard twice
+        let o = merge(&shards[..2], &d.join("bad"));
+        assert!(!o.status.success());
+        assert!(String::from_utf8_lossy(&o.stderr).contains("every shard exactly once"));
+        let twice = [shards[0].clone(), shards[0].clone(), shards[1].clone()];
+        assert!(!merge(&twice, &d.join("bad")).status.success());
+    }
+    // shards of two runs (log and IDM agents) do not merge
+    let o = merge(
+        &[
+            d.join("shard-log-0"),
+            d.join("shard-idm-1"),
+            d.join("shard-log-2"),
+        ],
+        &d.join("bad"),
+    );
+    assert!(!o.status.success());
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("is a shard of another run"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    // a bad spec and a shard without --out are refused
+    for (args, message) in [
+        (&["--shard", "3/3", "--out", "x"][..], "expected I/N"),
+        (&["--shard", "0/3"][..], "--shard needs --out"),
+        (
+            &["--shard", "0/15", "--out", "x"][..],
+            "has only 14 scenarios",
+        ),
+    ] {
+        let o = gapsim()
+            .arg("simulate")
+            .arg("--suite")
+            .arg(&suite)
+            .args(args)
+            .output()
+            .unwrap();
+        assert!(!o.status.success());
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(e.contains(message), "{args:?}: {e}");
+    }
+}

@@ -8,15 +8,15 @@
 
 use super::SimulationHistory;
 use crate::geometry::wrap_angle;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// The look-ahead times of the report [s]: the pose perfect tracking executes next, then
 /// 0.5, 1, 2 and 4 s ahead.
 pub const LOOKAHEADS_S: [f64; 5] = [0.1, 0.5, 1.0, 2.0, 4.0];
 
 /// Sums of squared disagreements between consecutive plans at each of [`LOOKAHEADS_S`],
-/// mergeable over scenarios.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+/// mergeable over scenarios (and stored per scenario by sharded runs).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct PlanConsistency {
     /// Per look-ahead: sum of squared longitudinal, lateral and heading differences.
     sums: [[f64; 3]; LOOKAHEADS_S.len()],
