@@ -91,7 +91,9 @@ test: venv lint
 # The Python bindings (python_bindings/): built into .venv, then their pytest suite.
 python-test: venv
 	VIRTUAL_ENV=$(VENV) maturin develop --release --locked -m python_bindings/Cargo.toml
-	$(VENV)/bin/python -m pytest -q python_bindings/tests
+	# gapsim.distributed's tests run the command line (the dev build `cargo test` makes)
+	cargo build --locked -p gapsim-experiments
+	GAPSIM_BIN=$(CURDIR)/target/debug/gapsim $(VENV)/bin/python -m pytest -q python_bindings/tests
 
 # The fuzz tests (env/tests/fuzz.rs, adapter/tests/fuzz.rs, planner/tests/fuzz.rs) with many
 # cases each; `make test` runs them with 32.

@@ -47,6 +47,16 @@ pub struct SimulateArgs {
     /// files one run writes, byte for byte.
     #[arg(long, value_name = "I/N")]
     shard: Option<String>,
+    /// The suite to record in summary.json instead of --suite (for runs on copies of the
+    /// files, as `gapsim.distributed`'s workers make).
+    #[arg(long, value_name = "NAME")]
+    recorded_suite: Option<String>,
+    /// The planner to record instead of --planner (see --recorded-suite).
+    #[arg(long, value_name = "SPEC")]
+    recorded_planner: Option<String>,
+    /// The tracker to record instead of --tracker (see --recorded-suite).
+    #[arg(long, value_name = "SPEC")]
+    recorded_tracker: Option<String>,
     /// Suite seed when the suite is given by name.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -150,9 +160,9 @@ pub fn simulate(args: SimulateArgs) -> Result<ExitCode> {
 
     if let Some(dir) = &args.out {
         let config = RunConfig {
-            suite: suite_name,
-            planner: args.planner.clone(),
-            tracker: args.tracker.clone(),
+            suite: args.recorded_suite.clone().unwrap_or(suite_name),
+            planner: args.recorded_planner.clone().unwrap_or(args.planner.clone()),
+            tracker: args.recorded_tracker.clone().unwrap_or(args.tracker.clone()),
             vehicle_model: model.name().to_owned(),
             agents: args.agents.clone(),
             mode: mode.name().to_owned(),

@@ -1,0 +1,254 @@
+"""Suite evaluation on a Ray cluster: ``python -m gapsim.distributed simulate ...``.
+
+The suite is split into ``shards`` contiguous parts. Each part is one Ray task that runs
+``gapsim simulate --shard I/N`` (the Rust simulator, so every planner and tracker the
+command line takes works, PlanTF and RL adapters included; the task waits on the process,
+so the GIL is free) and returns the shard's ``shard.json``; the driver writes each shard
+atomically into ``OUT/shards/`` as it arrives, then ``gapsim merge-shards`` writes
+``OUT/scenarios.csv`` and ``OUT/summary.json``, byte for byte what ``gapsim simulate``
+writes for the same suite on one machine.
+
+- The suite file and the planner's and tracker's checkpoint files are read once by the
+  driver and shipped through Ray's object store: workers need the ``gapsim`` binary
+  (``GAPSIM_BIN`` or ``gapsim`` on ``PATH``) and the Python package, not the files.
+- A task whose worker dies is retried (``max_retries``); a scenario that fails is an
+  error row, as in ``gapsim simulate``; a run restarted with the same ``out`` reuses the
+  shards already written.
+
+Ray is an optional dependency: ``pip install ./python_bindings[ray]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+#: Planner and tracker spec prefixes whose path is a file the workers need.
+_FILE_SPECS = ("plantf:", "torchscript:", "rl:")
+
+
+def gapsim_binary(binary: str | os.PathLike[str] | None = None) -> str:
+    """The ``gapsim`` command line: ``binary``, else ``$GAPSIM_BIN``, else ``gapsim`` on
+    ``PATH``."""
+    candidate = binary or os.environ.get("GAPSIM_BIN") or shutil.which("gapsim")
+    if not candidate or not Path(candidate).is_file():
+        raise FileNotFoundError(
+            f"the gapsim binary was not found (got {candidate!r}): build it with "
+            "`make build` and set GAPSIM_BIN=target/release/gapsim or put it on PATH"
+        )
+    return str(candidate)
+
+
+def _ray() -> Any:
+    try:
+        import ray
+    except ImportError as e:  # pragma: no cover - the project's venv has ray
+        raise ImportError(
+            "gapsim.distributed needs Ray: pip install ./python_bindings[ray]"
+        ) from e
+    return ray
+
+
+def _materialise(blob: bytes, suffix: str) -> str:
+    """Writes ``blob`` once per node (by content hash) and returns its path."""
+    digest = hashlib.sha256(blob).hexdigest()[:24]
+    folder = Path(tempfile.gettempdir()) / "gapsim-distributed"
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / f"{digest}{suffix}"
+    if not path.is_file():
+        fd, tmp = tempfile.mkstemp(dir=folder)
+        with os.fdopen(fd, "wb") as f:
+            f.write(blob)
+        os.replace(tmp, path)
+    return str(path)
+
+
+def _run_shard(
+    binary: str,
+    suite: bytes,
+    suite_suffix: str,
+    files: dict[str, bytes],
+    args: list[str],
+    shard: int,
+    shards: int,
+) -> bytes:
+    """One shard: ``gapsim simulate --shard shard/shards`` on this node; its shard.json."""
+    suite_path = _materialise(suite, suite_suffix)
+    local = {spec: _materialise(blob, Path(spec).suffix) for spec, blob in files.items()}
+    argv = [binary, "simulate", "--suite", suite_path]
+    for flag, value in zip(args[::2], args[1::2]):
+        if flag in ("--planner", "--tracker") and value in local:
+            prefix = next(p for p in _FILE_SPECS if value.startswith(p))
+            value = prefix + local[value]
+        argv += [flag, value]
+    with tempfile.TemporaryDirectory(prefix="gapsim-shard-") as out:
+        argv += ["--shard", f"{shard}/{shards}", "--out", out]
+        run = subprocess.run(argv, capture_output=True, text=True, check=False)
+        if run.returncode != 0:
+            raise RuntimeError(
+                f"shard {shard}/{shards}: gapsim simulate failed ({run.returncode}): "
+                f"{run.stderr.strip()[-2000:]}"
+            )
+        return (Path(out) / "shard.json").read_bytes()
+
+
+def _write_atomic(path: Path, data: bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    with os.fdopen(fd, "wb") as f:
+        f.write(data)
+    os.replace(tmp, path)
+
+
+def _shard_dir(out: Path, shard: int, shards: int) -> Path:
+    return out / "shards" / f"shard-{shard:05d}-of-{shards:05d}"
+
+
+def simulate(
+    suite: str | os.PathLike[str],
+    out: str | os.PathLike[str],
+    planner: str = "log-replay",
+    tracker: str = "lqr",
+    vehicle_model: str = "kinematic",
+    agents: str = "log",
+    mode: str = "closed",
+    replan_interval: int = 1,
+    torch_threads: int | None = None,
+    shards: int | None = None,
+    address: str | None = None,
+    max_retries: int = 3,
+    binary: str | os.PathLike[str] | None = None,
+) -> dict[str, Any]:
+    """Runs ``gapsim simulate`` of the suite file ``suite`` as ``shards`` Ray tasks
+    (default: the cluster's CPUs, at most the suite's scenarios) and writes the merged
+    scenarios.csv, summary.json and timing.json into ``out``; returns the summary.
+
+    ``address``: the Ray cluster (``"auto"``, ``"HOST:PORT"``); ``None`` uses the Ray
+    session already started in this process, else starts a local one. The other
+    arguments are ``gapsim simulate``'s.
+    """
+    ray = _ray()
+    binary = gapsim_binary(binary)
+    suite_path = Path(suite)
+    if not suite_path.is_file():
+        raise FileNotFoundError(f"suite {suite_path}: not a file (a suite .bin or a scenario JSON)")
+    out = Path(out)
+    # the workers read copies of the files: record the names given here, as one local
+    # `gapsim simulate` of the same arguments records them
+    args = [
+        *("--recorded-suite", str(suite)),
+        *("--recorded-planner", planner),
+        *("--recorded-tracker", tracker),
+        *("--planner", planner),
+        *("--tracker", tracker),
+        *("--vehicle-model", vehicle_model),
+        *("--agents", agents),
+        *("--mode", mode),
+        *("--replan-interval", str(replan_interval)),
+    ]
+    if torch_threads is not None:
+        args += ["--torch-threads", str(torch_threads)]
+    files = {}
+    for spec in (planner, tracker):
+        prefix = next((p for p in _FILE_SPECS if spec.startswith(p)), None)
+        if prefix:
+            path = Path(spec[len(prefix) :])
+            if not path.is_file():
+                raise FileNotFoundError(f"{spec}: {path} is not a file")
+            files[spec] = path.read_bytes()
+
+    if not ray.is_initialized():
+        ray.init(address=address, include_dashboard=False, logging_level="warning")
+    if shards is None:
+        shards = max(1, int(ray.cluster_resources().get("CPU", 1)))
+    count = _count_scenarios(binary, suite_path)
+    if not 1 <= shards <= count:
+        raise ValueError(f"shards: {shards}, expected 1 to the suite's {count} scenarios")
+
+    todo = [i for i in range(shards) if not (_shard_dir(out, i, shards) / "shard.json").is_file()]
+    if todo:
+        suite_ref = ray.put(suite_path.read_bytes())
+        files_ref = ray.put(files)
+        task = ray.remote(num_cpus=1, max_retries=max_retries)(_run_shard)
+        pending = {
+            task.remote(binary, suite_ref, suite_path.suffix, files_ref, args, i, shards): i
+            for i in todo
+        }
+        while pending:
+            done, _ = ray.wait(list(pending), num_returns=1)
+            i = pending.pop(done[0])
+            _write_atomic(_shard_dir(out, i, shards) / "shard.json", ray.get(done[0]))
+    dirs = [str(_shard_dir(out, i, shards)) for i in range(shards)]
+    merge = subprocess.run(
+        [binary, "merge-shards", *dirs, "--out", str(out)],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    if merge.returncode != 0:
+        raise RuntimeError(f"gapsim merge-shards failed: {merge.stderr.strip()}")
+    summary: dict[str, Any] = json.loads((out / "summary.json").read_text())
+    return summary
+
+
+def _count_scenarios(binary: str, suite: Path) -> int:
+    """The number of scenarios in a suite file (a scenario JSON holds one)."""
+    with open(suite, "rb") as f:
+        if f.read(8) != b"GAPSUITE":
+            return 1
+    from gapsim import load_suite
+
+    return len(load_suite(suite))
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m gapsim.distributed simulate ...``."""
+    parser = argparse.ArgumentParser(prog="python -m gapsim.distributed", description=__doc__.split("\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    sim = sub.add_parser("simulate", help="run a suite as shards on Ray and merge them")
+    sim.add_argument("--suite", required=True, help="suite file (.bin) or scenario JSON")
+    sim.add_argument("--out", required=True, help="output folder (reused shards are kept)")
+    sim.add_argument("--planner", default="log-replay")
+    sim.add_argument("--tracker", default="lqr")
+    sim.add_argument("--vehicle-model", default="kinematic")
+    sim.add_argument("--agents", default="log")
+    sim.add_argument("--mode", default="closed")
+    sim.add_argument("--replan-interval", type=int, default=1)
+    sim.add_argument("--torch-threads", type=int)
+    sim.add_argument("--shards", type=int, help="default: the cluster's CPUs")
+    sim.add_argument("--address", help="Ray cluster address (auto, HOST:PORT); default: a local one")
+    sim.add_argument("--max-retries", type=int, default=3)
+    a = parser.parse_args(argv)
+    summary = simulate(
+        a.suite,
+        a.out,
+        planner=a.planner,
+        tracker=a.tracker,
+        vehicle_model=a.vehicle_model,
+        agents=a.agents,
+        mode=a.mode,
+        replan_interval=a.replan_interval,
+        torch_threads=a.torch_threads,
+        shards=a.shards,
+        address=a.address,
+        max_retries=a.max_retries,
+    )
+    print(
+        f"{summary['config']['suite']}: {summary['scenarios']} scenarios, "
+        f"{summary['score_kind']} {summary['final_score']:.2f} ({summary['failed']} failed); "
+        f"wrote {a.out}/scenarios.csv and summary.json"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
