@@ -1,11 +1,14 @@
 //! `gapsim generate`: deterministic scenario suites, cached on disk.
 
-use anyhow::{Context, Result};
+use crate::run_output::{parse_shard, shard_range};
+use anyhow::{bail, Context, Result};
 use clap::Args;
 use gapsim_env::dynamics::{ActuatorConfig, VehicleModel};
 use gapsim_env::metrics::closed_loop_score;
 use gapsim_env::planner::{PdmClosed, Planner};
-use gapsim_env::scenario::generate::{generate_suite, suite_size, GENERATOR_VERSION};
+use gapsim_env::scenario::generate::{
+    generate_suite, generate_suite_part, suite_size, GENERATOR_VERSION,
+};
 use gapsim_env::scenario::{load_suite, save_suite, ScenarioType, Suite};
 use gapsim_env::sim::{run_batch, SimMode};
 use gapsim_env::tracker::{Controller, ControllerKind};
@@ -33,6 +36,16 @@ pub struct GenerateArgs {
     /// Regenerate even if the cached file is there.
     #[arg(long)]
     force: bool,
+    /// Generate only part I of N of the suite (0 <= I < N; contiguous, in suite order) into
+    /// NAME-seedS-nP.shard-I-of-N.bin; `gapsim merge-suites` joins the parts into the
+    /// file one `gapsim generate` writes, byte for byte.
+    #[arg(long, value_name = "I/N")]
+    shard: Option<String>,
+}
+
+/// The file of part `shard` of `shards` of a suite's cache file `path`.
+pub fn part_path(path: &Path, shard: usize, shards: usize) -> PathBuf {
+    path.with_extension(format!("shard-{shard}-of-{shards}.bin"))
 }
 
 /// The cache file of a suite.
@@ -127,7 +140,17 @@ pub fn generate(args: GenerateArgs) -> Result<ExitCode> {
         return generate_hard(&args);
     }
     let per_type = suite_size(&args.suite, args.per_type)?;
-    let path = suite_path(&args.out, &args.suite, args.seed, per_type);
+    let mut path = suite_path(&args.out, &args.suite, args.seed, per_type);
+    let total = per_type * ScenarioType::ALL.len();
+    let mut range = 0..total;
+    if let Some(spec) = &args.shard {
+        let (i, n) = parse_shard(spec)?;
+        if n > total {
+            bail!("--shard {spec}: {} has only {total} scenarios", args.suite);
+        }
+        range = shard_range(i, n, total);
+        path = part_path(&path, i, n);
+    }
     if path.exists() && !args.force {
         let t = Instant::now();
         match load_suite(&path) {
@@ -148,8 +171,7 @@ pub fn generate(args: GenerateArgs) -> Result<ExitCode> {
             Err(e) => eprintln!("{e}: regenerating"),
         }
     }
-    let total = per_type * 14;
-    let bar = ProgressBar::new(total as u64);
+    let bar = ProgressBar::new(range.len() as u64);
     bar.set_style(
         ProgressStyle::with_template(
             "{msg} [{bar:40}] {pos}/{len} scenarios ({elapsed}, eta {eta})",
@@ -159,7 +181,7 @@ pub fn generate(args: GenerateArgs) -> Result<ExitCode> {
     );
     bar.set_message(format!("generating {}", args.suite));
     let t = Instant::now();
-    let suite = generate_suite(&args.suite, args.seed, per_type, &|done, _| {
+    let suite = generate_suite_part(&args.suite, args.seed, per_type, range, &|done, _| {
         bar.set_position(done as u64)
     })?;
     bar.finish_and_clear();

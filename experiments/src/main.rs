@@ -10,6 +10,7 @@ mod import_scenarionet;
 mod import_womd;
 mod malloc;
 mod merge_shards;
+mod merge_suites;
 mod planner_table;
 mod plantf_conformance;
 mod render;
@@ -60,6 +61,8 @@ enum Command {
     Simulate(simulate::SimulateArgs),
     /// Join the shards of a sharded simulate run (`simulate --shard I/N`) into one run's files.
     MergeShards(merge_shards::MergeShardsArgs),
+    /// Join the parts of a suite generated in parts (`generate --shard I/N`) into one suite file.
+    MergeSuites(merge_suites::MergeSuitesArgs),
     /// The imitation-gap table: log replay (and frozen planners such as PlanTF) behind perfect
     /// tracking, LQR, iLQR and the RL adapter.
     ImitationGap(imitation_gap::GapArgs),
@@ -92,6 +95,7 @@ fn main() -> ExitCode {
         Command::Scenario(cmd) => scenario::scenario(cmd),
         Command::Simulate(args) => simulate::simulate(args),
         Command::MergeShards(args) => merge_shards::merge(args),
+        Command::MergeSuites(args) => merge_suites::merge(args),
         Command::Render(args) => render::render(args),
         Command::TrainAdapter(args) => train_adapter::train(args),
         Command::ImitationGap(args) => imitation_gap::imitation_gap(args),

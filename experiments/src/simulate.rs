@@ -161,8 +161,14 @@ pub fn simulate(args: SimulateArgs) -> Result<ExitCode> {
     if let Some(dir) = &args.out {
         let config = RunConfig {
             suite: args.recorded_suite.clone().unwrap_or(suite_name),
-            planner: args.recorded_planner.clone().unwrap_or(args.planner.clone()),
-            tracker: args.recorded_tracker.clone().unwrap_or(args.tracker.clone()),
+            planner: args
+                .recorded_planner
+                .clone()
+                .unwrap_or(args.planner.clone()),
+            tracker: args
+                .recorded_tracker
+                .clone()
+                .unwrap_or(args.tracker.clone()),
             vehicle_model: model.name().to_owned(),
             agents: args.agents.clone(),
             mode: mode.name().to_owned(),

@@ -1207,3 +1207,57 @@ fn sharded_simulate_merges_to_the_single_run_byte_for_byte() {
         assert!(e.contains(message), "{args:?}: {e}");
     }
 }
+
+/// A suite generated in parts and merged is the file one `gapsim generate` writes, byte for
+/// byte, whatever the number of parts; a missing part is refused.
+#[test]
+fn suite_parts_merge_to_the_generated_suite_byte_for_byte() {
+    let d = scratch_dir("suite-parts");
+    let generate = |extra: &[&str]| {
+        let o = gapsim()
+            .args([
+                "generate",
+                "--suite",
+                "synth-train",
+                "--per-type",
+                "1",
+                "--out",
+            ])
+            .arg(&d)
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    generate(&[]);
+    let whole = std::fs::read(d.join("synth-train-seed0-n1.bin")).unwrap();
+    for n in [1usize, 2, 3] {
+        let parts: Vec<PathBuf> = (0..n)
+            .map(|i| {
+                generate(&["--shard", &format!("{i}/{n}")]);
+                d.join(format!("synth-train-seed0-n1.shard-{i}-of-{n}.bin"))
+            })
+            .collect();
+        let merged = d.join(format!("merged-{n}.bin"));
+        let o = gapsim()
+            .arg("merge-suites")
+            .args(parts.iter().rev())
+            .arg("--out")
+            .arg(&merged)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        assert!(std::fs::read(&merged).unwrap() == whole, "{n} parts");
+        if n == 3 {
+            let o = gapsim()
+                .arg("merge-suites")
+                .args(&parts[..2])
+                .arg("--out")
+                .arg(d.join("bad.bin"))
+                .output()
+                .unwrap();
+            assert!(!o.status.success());
+            assert!(String::from_utf8_lossy(&o.stderr).contains("exactly once"));
+        }
+    }
+}

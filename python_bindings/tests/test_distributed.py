@@ -161,3 +161,26 @@ def test_bad_arguments_are_named(cluster, suite_file, tmp_path):
         distributed.simulate(suite_file, tmp_path / "out", tracker="rl:nowhere.safetensors")
     with pytest.raises(RuntimeError, match="unknown --planner 'oracle'"):
         distributed.simulate(suite_file, tmp_path / "out", planner="oracle", shards=2)
+
+
+def test_generation_from_one_or_two_workers_is_identical(cluster, tmp_path):
+    one = distributed.generate("synth-train", tmp_path / "one", per_type=2, shards=1)
+    two = distributed.generate("synth-train", tmp_path / "two", per_type=2, shards=2)
+    assert one.name == two.name == "synth-train-seed0-n2.bin"
+    assert one.read_bytes() == two.read_bytes()
+    local = subprocess.run(
+        [
+            *(distributed.gapsim_binary(), "generate", "--suite", "synth-train"),
+            *("--per-type", "2", "--out", str(tmp_path / "local")),
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert local.returncode == 0, local.stderr
+    assert (tmp_path / "local" / one.name).read_bytes() == one.read_bytes()
+    assert len(gapsim.load_suite(two)) == 28
+    # a restart reuses the parts written
+    part = sorted((tmp_path / "two" / "parts").iterdir())[0]
+    mtime = part.stat().st_mtime_ns
+    assert distributed.generate("synth-train", tmp_path / "two", per_type=2, shards=2) == two
+    assert part.stat().st_mtime_ns == mtime

@@ -200,6 +200,76 @@ def simulate(
     return summary
 
 
+def _generate_part(
+    binary: str, name: str, seed: int, per_type: int | None, shard: int, shards: int
+) -> tuple[str, bytes]:
+    """One part: ``gapsim generate --shard shard/shards`` on this node; (file name, bytes)."""
+    with tempfile.TemporaryDirectory(prefix="gapsim-part-") as out:
+        argv = [binary, "generate", "--suite", name, "--seed", str(seed), "--out", out]
+        if per_type is not None:
+            argv += ["--per-type", str(per_type)]
+        argv += ["--shard", f"{shard}/{shards}"]
+        run = subprocess.run(argv, capture_output=True, text=True, check=False)
+        if run.returncode != 0:
+            raise RuntimeError(
+                f"part {shard}/{shards}: gapsim generate failed ({run.returncode}): "
+                f"{run.stderr.strip()[-2000:]}"
+            )
+        (part,) = Path(out).glob("*.bin")
+        return part.name, part.read_bytes()
+
+
+def generate(
+    name: str,
+    out: str | os.PathLike[str],
+    per_type: int | None = None,
+    seed: int = 0,
+    shards: int | None = None,
+    address: str | None = None,
+    max_retries: int = 3,
+    binary: str | os.PathLike[str] | None = None,
+) -> Path:
+    """Generates the suite ``name`` (``per_type`` sizes synth-train) as ``shards`` Ray
+    tasks, each a contiguous part (``gapsim generate --shard I/N``), written into
+    ``out/parts/`` as they arrive (a restart reuses them) and joined by ``gapsim
+    merge-suites`` into ``out/NAME-seedS-nP.bin``: the file one ``gapsim generate``
+    writes, byte for byte, whatever the number of shards. Returns its path."""
+    ray = _ray()
+    binary = gapsim_binary(binary)
+    out = Path(out)
+    if not ray.is_initialized():
+        ray.init(address=address, include_dashboard=False, logging_level="warning")
+    if shards is None:
+        shards = max(1, int(ray.cluster_resources().get("CPU", 1)))
+    if shards < 1:
+        raise ValueError(f"shards: {shards}, expected at least 1")
+    parts_dir = out / "parts"
+    suffix = f".shard-{{}}-of-{shards}.bin"
+    done = {p.name for p in parts_dir.glob(f"*.shard-*-of-{shards}.bin")} if parts_dir.is_dir() else set()
+    todo = [i for i in range(shards) if not any(n.endswith(suffix.format(i)) for n in done)]
+    task = ray.remote(num_cpus=1, max_retries=max_retries)(_generate_part)
+    pending = {task.remote(binary, name, seed, per_type, i, shards): i for i in todo}
+    while pending:
+        ready, _ = ray.wait(list(pending), num_returns=1)
+        pending.pop(ready[0])
+        part_name, blob = ray.get(ready[0])
+        _write_atomic(parts_dir / part_name, blob)
+    parts = sorted(parts_dir.glob(f"*.shard-*-of-{shards}.bin"))
+    stems = {p.name.rsplit(".shard-", 1)[0] for p in parts}
+    if len(stems) != 1 or len(parts) != shards:
+        raise RuntimeError(f"{parts_dir}: expected the {shards} parts of one suite, found {[p.name for p in parts]}")
+    target = out / f"{stems.pop()}.bin"
+    merge = subprocess.run(
+        [binary, "merge-suites", *map(str, parts), "--out", str(target)],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    if merge.returncode != 0:
+        raise RuntimeError(f"gapsim merge-suites failed: {merge.stderr.strip()}")
+    return target
+
+
 def _count_scenarios(binary: str, suite: Path) -> int:
     """The number of scenarios in a suite file (a scenario JSON holds one)."""
     with open(suite, "rb") as f:
@@ -227,7 +297,27 @@ def main(argv: Sequence[str] | None = None) -> int:
     sim.add_argument("--shards", type=int, help="default: the cluster's CPUs")
     sim.add_argument("--address", help="Ray cluster address (auto, HOST:PORT); default: a local one")
     sim.add_argument("--max-retries", type=int, default=3)
+    gen = sub.add_parser("generate", help="generate a suite in parts on Ray and join them")
+    gen.add_argument("--suite", required=True, help="synth-train, synth-val14, synth-test14-random")
+    gen.add_argument("--out", required=True, help="output folder (reused parts are kept)")
+    gen.add_argument("--per-type", type=int, help="scenarios per type for synth-train")
+    gen.add_argument("--seed", type=int, default=0)
+    gen.add_argument("--shards", type=int, help="default: the cluster's CPUs")
+    gen.add_argument("--address", help="Ray cluster address (auto, HOST:PORT); default: a local one")
+    gen.add_argument("--max-retries", type=int, default=3)
     a = parser.parse_args(argv)
+    if a.command == "generate":
+        path = generate(
+            a.suite,
+            a.out,
+            per_type=a.per_type,
+            seed=a.seed,
+            shards=a.shards,
+            address=a.address,
+            max_retries=a.max_retries,
+        )
+        print(f"wrote {path}")
+        return 0
     summary = simulate(
         a.suite,
         a.out,

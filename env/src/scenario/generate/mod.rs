@@ -207,10 +207,27 @@ pub fn generate_suite(
     per_type: usize,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<Suite, GenerateError> {
+    generate_suite_part(name, seed, per_type, 0..usize::MAX, progress)
+}
+
+/// The scenarios `range` (suite indices, clipped to the suite) of the suite
+/// [`generate_suite`] generates, as a suite of the same name, seed and generator version:
+/// parts of contiguous ranges, concatenated in order, are that suite (for generation on
+/// several machines).
+pub fn generate_suite_part(
+    name: &str,
+    seed: u64,
+    per_type: usize,
+    range: std::ops::Range<usize>,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<Suite, GenerateError> {
     if !(1..=MAX_PER_TYPE).contains(&per_type) {
         return Err(GenerateError::PerType(per_type));
     }
-    let jobs = suite_jobs(name, seed, per_type);
+    let mut jobs = suite_jobs(name, seed, per_type);
+    let end = range.end.min(jobs.len());
+    jobs.truncate(end);
+    jobs.drain(..range.start.min(end));
     let total = jobs.len();
     let done = AtomicUsize::new(0);
     let scenarios = jobs
