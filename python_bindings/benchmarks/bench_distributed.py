@@ -3,7 +3,9 @@
     GAPSIM_BIN=target/release/gapsim python python_bindings/benchmarks/bench_distributed.py \
         [--suite data/suites/synth-test14-random-seed0-n20.bin] [--tracker ilqr] [--agents idm]
 
-Runs the suite once with ``gapsim simulate`` (rayon on every core) and then with
+Runs the suite once with ``gapsim simulate`` (rayon on every core; at nice 15, the
+niceness Ray gives its workers, so that other jobs on the machine weigh on both alike) and
+then with
 gapsim.distributed on a local Ray cluster of ``--workers`` CPUs at each ``--shards`` count,
 checks that every run wrote the same scenarios.csv and summary.json, and prints wall time
 and scenarios/s of each, with the bytes shipped per task and per shard.
@@ -19,6 +21,10 @@ from pathlib import Path
 
 import ray
 from gapsim import distributed
+
+
+#: The niceness of Ray's worker processes (Ray's default, `RAY_worker_niceness`).
+RAY_WORKER_NICENESS = 15
 
 
 def main() -> None:
@@ -41,10 +47,11 @@ def main() -> None:
             [binary, "simulate", "--suite", str(suite), "--out", str(local), *args],
             check=True,
             capture_output=True,
+            preexec_fn=lambda: os.nice(RAY_WORKER_NICENESS - os.nice(0)),
         )
         wall = time.perf_counter() - t
         n = json.loads((local / "summary.json").read_text())["scenarios"]
-        rows.append(("gapsim simulate (rayon, every core)", wall, n))
+        rows.append(("gapsim simulate (rayon, every core, nice 15)", wall, n))
         t = time.perf_counter()
         ray.init(num_cpus=a.workers, include_dashboard=False, logging_level="warning")
         start = time.perf_counter() - t
