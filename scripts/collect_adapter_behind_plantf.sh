@@ -29,12 +29,13 @@ for v in consistent safe denoise; do
     add $E/lr-$v-s$s log-replay $s rl:$v
   done
 done
-for v in residual rexpert; do
+for v in residual rexpert rexpert-idm; do
   for s in 1 2 3; do
     add $E/s2-$v-s$s "$P" $s rl:$v
     add $E/lr-$v-s$s log-replay $s rl:$v
     add $E/s2-$v-s$s-rcls "$P" $s rl:$v
     add $E/hard-s2-$v-s$s "$P" $s rl:$v
+    add $E/hard-s2-$v-s$s-rcls "$P" $s rl:$v
   done
 done
 # synth-test14-hard (`--suite data/suites/synth-test14-hard-seed0-n20.bin`)
@@ -43,6 +44,7 @@ for t in lqr ilqr perfect; do
   add $E/hard-lr-$t log-replay - $t
 done
 add $E/hard-s2-lqr-rcls "$P" - lqr
+add $E/hard-s2-ilqr-rcls "$P" - ilqr
 # the dynamic bicycle (`--vehicle-model dynamic`; the planner label says so)
 add $E/dyn-s2-lqr "$P-dynamic" - lqr
 add $E/dyn-s2-ilqr "$P-dynamic" - ilqr

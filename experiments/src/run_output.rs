@@ -270,6 +270,20 @@ pub fn read_shard(dir: &Path) -> Result<ShardFile> {
             shard.first
         );
     }
+    let n = shard.run.metric_names.len();
+    if let Some(r) = shard
+        .run
+        .rows
+        .iter()
+        .find(|r| !r.metrics.is_empty() && r.metrics.len() != n)
+    {
+        bail!(
+            "{}: scenario {} has {} metric values, the header {n}",
+            path.display(),
+            r.name,
+            r.metrics.len()
+        );
+    }
     Ok(shard)
 }
 

@@ -19,6 +19,8 @@ FILES = ("scenarios.csv", "summary.json")
 
 @pytest.fixture(scope="module")
 def cluster():
+    # a test cluster reports nothing to Ray's usage statistics
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     ray.init(
         num_cpus=2,
         include_dashboard=False,
