@@ -91,8 +91,9 @@ test: venv lint
 # The Python bindings (python_bindings/): built into .venv, then their pytest suite.
 python-test: venv
 	VIRTUAL_ENV=$(VENV) maturin develop --release --locked -m python_bindings/Cargo.toml
-	# gapsim.distributed's tests run the command line (the dev build `cargo test` makes)
-	cargo build --locked -p gapsim-experiments
+	# gapsim.distributed's tests run the command line: the dev build of `make test`'s cargo
+	# test (the same command, so nothing is rebuilt after it)
+	cargo test --workspace --locked --no-run
 	GAPSIM_BIN=$(CURDIR)/target/debug/gapsim $(VENV)/bin/python -m pytest -q python_bindings/tests
 
 # The fuzz tests (env/tests/fuzz.rs, adapter/tests/fuzz.rs, planner/tests/fuzz.rs) with many
