@@ -137,6 +137,9 @@ fn generate_hard(args: &GenerateArgs) -> Result<ExitCode> {
 /// `gapsim generate`.
 pub fn generate(args: GenerateArgs) -> Result<ExitCode> {
     if args.suite == "synth-test14-hard" {
+        if args.shard.is_some() {
+            bail!("--shard: synth-test14-hard is selected from the whole of synth-val14; generate synth-val14 in parts instead");
+        }
         return generate_hard(&args);
     }
     let per_type = suite_size(&args.suite, args.per_type)?;

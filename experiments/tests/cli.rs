@@ -1260,4 +1260,19 @@ fn suite_parts_merge_to_the_generated_suite_byte_for_byte() {
             assert!(String::from_utf8_lossy(&o.stderr).contains("exactly once"));
         }
     }
+    // the hard suite is selected from the whole of synth-val14: it has no parts
+    let o = gapsim()
+        .args([
+            "generate",
+            "--suite",
+            "synth-test14-hard",
+            "--shard",
+            "0/2",
+            "--out",
+        ])
+        .arg(&d)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("generate synth-val14 in parts"));
 }
