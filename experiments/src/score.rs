@@ -92,13 +92,16 @@ fn score_directory(args: &ScoreArgs) -> Result<ExitCode> {
             failed += 1;
         }
     }
-    Ok(crate::conformance::folder_verdict(
-        failed,
-        reports.len(),
-        &format!(
-            "cases equal to nuPlan (0/0.5/1 scores exactly, ratios and score within {SCORE_TOLERANCE:e}, TTC within {TTC_TOLERANCE:e})"
-        ),
-    ))
+    println!(
+        "{} of {} cases equal to nuPlan (0/0.5/1 scores exactly, ratios and score within {SCORE_TOLERANCE:e}, TTC within {TTC_TOLERANCE:e})",
+        reports.len() - failed,
+        reports.len()
+    );
+    Ok(if failed == 0 {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    })
 }
 
 fn print_row(r: &CaseReport) {
