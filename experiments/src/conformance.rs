@@ -51,14 +51,22 @@ pub fn conformance(args: ConformanceArgs) -> Result<ExitCode> {
             failed += 1;
         }
     }
-    println!(
-        "{} of {} case/controller pairs within {POSITION_TOLERANCE:e} m and {HEADING_TOLERANCE:e} rad",
-        reports.len() - failed,
-        reports.len()
-    );
-    Ok(if failed == 0 {
+    Ok(folder_verdict(
+        failed,
+        reports.len(),
+        &format!(
+            "case/controller pairs within {POSITION_TOLERANCE:e} m and {HEADING_TOLERANCE:e} rad"
+        ),
+    ))
+}
+
+/// Ends a folder check (`gapsim conformance DIR`, `gapsim score DIR`): prints "K of N
+/// `passing`" and exits non-zero when any of the `total` failed.
+pub fn folder_verdict(failed: usize, total: usize, passing: &str) -> ExitCode {
+    println!("{} of {total} {passing}", total - failed);
+    if failed == 0 {
         ExitCode::SUCCESS
     } else {
         ExitCode::FAILURE
-    })
+    }
 }

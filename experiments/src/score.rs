@@ -92,16 +92,13 @@ fn score_directory(args: &ScoreArgs) -> Result<ExitCode> {
             failed += 1;
         }
     }
-    println!(
-        "{} of {} cases equal to nuPlan (0/0.5/1 scores exactly, ratios and score within {SCORE_TOLERANCE:e}, TTC within {TTC_TOLERANCE:e})",
-        reports.len() - failed,
-        reports.len()
-    );
-    Ok(if failed == 0 {
-        ExitCode::SUCCESS
-    } else {
-        ExitCode::FAILURE
-    })
+    Ok(crate::conformance::folder_verdict(
+        failed,
+        reports.len(),
+        &format!(
+            "cases equal to nuPlan (0/0.5/1 scores exactly, ratios and score within {SCORE_TOLERANCE:e}, TTC within {TTC_TOLERANCE:e})"
+        ),
+    ))
 }
 
 fn print_row(r: &CaseReport) {

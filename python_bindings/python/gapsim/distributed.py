@@ -170,7 +170,7 @@ def simulate(
         ray.init(address=address, include_dashboard=False, logging_level="warning")
     if shards is None:
         shards = max(1, int(ray.cluster_resources().get("CPU", 1)))
-    count = _count_scenarios(binary, suite_path)
+    count = _count_scenarios(suite_path)
     if not 1 <= shards <= count:
         raise ValueError(f"shards: {shards}, expected 1 to the suite's {count} scenarios")
 
@@ -270,7 +270,7 @@ def generate(
     return target
 
 
-def _count_scenarios(binary: str, suite: Path) -> int:
+def _count_scenarios(suite: Path) -> int:
     """The number of scenarios in a suite file (a scenario JSON holds one)."""
     with open(suite, "rb") as f:
         if f.read(8) != b"GAPSUITE":
@@ -278,6 +278,13 @@ def _count_scenarios(binary: str, suite: Path) -> int:
     from gapsim import load_suite
 
     return len(load_suite(suite))
+
+
+def _cluster_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options every ``python -m gapsim.distributed`` command takes."""
+    parser.add_argument("--shards", type=int, help="default: the cluster's CPUs")
+    parser.add_argument("--address", help="Ray cluster address (auto, HOST:PORT); default: a local one")
+    parser.add_argument("--max-retries", type=int, default=3)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -294,17 +301,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     sim.add_argument("--mode", default="closed")
     sim.add_argument("--replan-interval", type=int, default=1)
     sim.add_argument("--torch-threads", type=int)
-    sim.add_argument("--shards", type=int, help="default: the cluster's CPUs")
-    sim.add_argument("--address", help="Ray cluster address (auto, HOST:PORT); default: a local one")
-    sim.add_argument("--max-retries", type=int, default=3)
+    _cluster_arguments(sim)
     gen = sub.add_parser("generate", help="generate a suite in parts on Ray and join them")
     gen.add_argument("--suite", required=True, help="synth-train, synth-val14, synth-test14-random")
     gen.add_argument("--out", required=True, help="output folder (reused parts are kept)")
     gen.add_argument("--per-type", type=int, help="scenarios per type for synth-train")
     gen.add_argument("--seed", type=int, default=0)
-    gen.add_argument("--shards", type=int, help="default: the cluster's CPUs")
-    gen.add_argument("--address", help="Ray cluster address (auto, HOST:PORT); default: a local one")
-    gen.add_argument("--max-retries", type=int, default=3)
+    _cluster_arguments(gen)
     a = parser.parse_args(argv)
     if a.command == "generate":
         path = generate(
