@@ -79,4 +79,7 @@ pub enum AdapterError {
         /// The layout the caller expects.
         expected: String,
     },
+    /// Rollout parts collected elsewhere do not fit the trainer (or are malformed).
+    #[error("rollout parts: {0}")]
+    Rollout(String),
 }

@@ -2,7 +2,7 @@
 //! function of slices.
 
 /// How an env's episode continues after a step.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub enum StepEnd {
     /// The episode goes on: the next step's value bootstraps this one.
     #[default]

@@ -12,6 +12,7 @@
 //! | [`policy`] | [`ActorCritic`]: tanh MLP actor (Gaussian mean, log std parameter or head) and critic, orthogonal init |
 //! | [`gae`] | generalized advantage estimation on slices, with truncation bootstrapping |
 //! | [`ppo`] | [`Trainer`]: rollout, update (Adam of `gapsim-optim`), train loop, [`UpdateStats`], save/load |
+//! | [`rollout_part`] | [`RolloutPart`]: one worker's share of an update's rollout, for training with rollouts collected in other processes |
 //! | [`checkpoint`] | the single-file, atomically written, validated checkpoint format |
 //! | [`inference`] | [`InferencePolicy`]: a checkpoint as a deterministic batched controller |
 //! | [`toy`] | a 1-D target-reaching env for tests and benchmarks |
@@ -49,6 +50,7 @@ pub mod inference;
 pub mod normalizer;
 pub mod policy;
 pub mod ppo;
+pub mod rollout_part;
 pub mod toy;
 pub mod tracker;
 
@@ -59,6 +61,7 @@ pub use inference::InferencePolicy;
 pub use normalizer::ObsNormalizer;
 pub use policy::ActorCritic;
 pub use ppo::{Trainer, UpdateStats, UpdateTiming};
+pub use rollout_part::RolloutPart;
 pub use tracker::{AdapterCheckpoint, RlAdapter};
 
 use rand::SeedableRng;
@@ -68,6 +71,18 @@ use rand_chacha::ChaCha8Rng;
 pub(crate) fn stream_rng(seed: u64, stream: u64) -> ChaCha8Rng {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     rng.set_stream(stream);
+    rng
+}
+
+/// Words of a stream that each rollout worker owns: worker `w` draws from word
+/// `w * WORKER_WORDS` of the update's stream on (2^60 words, more than any rollout draws).
+const WORKER_WORDS: u128 = 1 << 60;
+
+/// The RNG of worker `worker`'s rollout in update `update`: the update's stream, from the
+/// worker's own offset (worker 0: the stream itself, as a single-process update draws).
+pub(crate) fn worker_rng(seed: u64, update: u64, worker: u32) -> ChaCha8Rng {
+    let mut rng = stream_rng(seed, update);
+    rng.set_word_pos(u128::from(worker) * WORKER_WORDS);
     rng
 }
 

@@ -96,6 +96,34 @@ impl ObsNormalizer {
         self.count = total;
     }
 
+    /// Merges statistics accumulated elsewhere (another worker's rows) into these, as if
+    /// their rows had been merged here: Chan et al.'s pairwise combination.
+    ///
+    /// # Panics
+    /// If the row sizes differ.
+    pub fn merge(&mut self, other: &ObsNormalizer) {
+        assert_eq!(
+            self.size(),
+            other.size(),
+            "normalizer: cannot merge statistics of rows of {} into rows of {}",
+            other.size(),
+            self.size()
+        );
+        if other.count == 0.0 {
+            return;
+        }
+        let total = self.count + other.count;
+        for j in 0..self.size() {
+            let delta = other.mean[j] - self.mean[j];
+            let m2 = self.var[j] * self.count
+                + other.var[j] * other.count
+                + delta * delta * self.count * other.count / total;
+            self.mean[j] += delta * other.count / total;
+            self.var[j] = m2 / total;
+        }
+        self.count = total;
+    }
+
     /// Normalises rows of `obs` into `out` (same length, a multiple of the row size).
     ///
     /// # Panics
@@ -148,6 +176,28 @@ mod tests {
             assert!((whole.var()[j] - var).abs() < 1e-12);
             assert!((parts.mean()[j] - mean).abs() < 1e-12);
             assert!((parts.var()[j] - var).abs() < 1e-12);
+        }
+    }
+
+    /// Statistics merged from two workers equal those of one normaliser that saw both
+    /// workers' rows.
+    #[test]
+    fn merged_statistics_equal_those_of_the_union() {
+        let data: Vec<f32> = (0..48).map(|i| ((i * 29) % 17) as f32 - 6.5).collect();
+        let mut whole = ObsNormalizer::new(2);
+        whole.update(&data[..10]);
+        whole.update(&data[10..]);
+        let mut first = ObsNormalizer::new(2);
+        first.update(&data[..10]);
+        let mut second = ObsNormalizer::new(2);
+        second.update(&data[10..30]);
+        second.update(&data[30..]);
+        first.merge(&second);
+        first.merge(&ObsNormalizer::new(2)); // nothing seen: no change
+        assert_eq!(first.count(), 24.0);
+        for j in 0..2 {
+            assert!((first.mean()[j] - whole.mean()[j]).abs() < 1e-12);
+            assert!((first.var()[j] - whole.var()[j]).abs() < 1e-12);
         }
     }
 

@@ -26,7 +26,8 @@ use crate::gae::{gae, StepEnd};
 use crate::inference::deterministic_actions;
 use crate::normalizer::ObsNormalizer;
 use crate::policy::ActorCritic;
-use crate::{init_rng, stream_rng, AdapterError};
+use crate::rollout_part::{RolloutPart, MAX_WORKERS};
+use crate::{init_rng, stream_rng, worker_rng, AdapterError};
 
 /// What one update did and measured.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -98,6 +99,15 @@ pub struct Trainer {
     update: u64,
     global_step: u64,
     rollout: Option<Rollout>,
+    /// While a worker collects a part: the statistics of its rollout's rows alone.
+    deltas: Option<Deltas>,
+}
+
+/// The normaliser statistics of one part's rows alone (what [`Trainer::update_from_parts`]
+/// merges into the driver's when several workers collect).
+struct Deltas {
+    obs: ObsNormalizer,
+    reward: ObsNormalizer,
 }
 
 impl Trainer {
@@ -128,6 +138,7 @@ impl Trainer {
             update: 0,
             global_step: 0,
             rollout: None,
+            deltas: None,
         })
     }
 
@@ -182,6 +193,157 @@ impl Trainer {
     /// from it) the trainer may be part-way through the update: reload a checkpoint to
     /// keep the resume contract.
     pub fn update(&mut self, env: &mut dyn VectorEnv) -> Result<UpdateStats, AdapterError> {
+        self.check_env(env)?;
+        let num_envs = env.num_envs();
+        let batch = self.check_batch(num_envs)?;
+        let mut rollout = self.take_rollout(num_envs);
+        let mut rng = stream_rng(self.config.seed, self.update);
+        let start = Instant::now();
+        let episodes = self.collect(env, &mut rng, &mut rollout)?;
+        let rollout_s = start.elapsed().as_secs_f64();
+        self.finish(rollout, batch, &mut rng, &episodes, rollout_s)
+    }
+
+    /// Worker `worker`'s share of the next update's rollout, for training with rollouts
+    /// collected elsewhere ([`update_from_parts`](Self::update_from_parts) on the trainer
+    /// this one was loaded from): `num_steps` steps of `env`, from `env.reset` with a
+    /// seed of the worker's own random stream. Worker 0 draws exactly what
+    /// [`update`](Self::update) draws, so one worker's part gives the update that one
+    /// process makes. The trainer's normalisers take the rollout's rows, as in `update`;
+    /// nothing else changes.
+    pub fn collect_part(
+        &mut self,
+        env: &mut dyn VectorEnv,
+        worker: u32,
+    ) -> Result<RolloutPart, AdapterError> {
+        self.check_env(env)?;
+        if worker >= MAX_WORKERS {
+            return Err(AdapterError::Rollout(format!(
+                "worker {worker}: at most {MAX_WORKERS} workers"
+            )));
+        }
+        let num_envs = env.num_envs();
+        let mut rollout = self.take_rollout(num_envs);
+        let mut rng = worker_rng(self.config.seed, self.update, worker);
+        self.deltas = Some(Deltas {
+            obs: ObsNormalizer::new(self.policy.obs_size()),
+            reward: ObsNormalizer::new(1),
+        });
+        let start = Instant::now();
+        let collected = self.collect(env, &mut rng, &mut rollout);
+        let deltas = self.deltas.take();
+        let episodes = collected?;
+        let deltas = deltas.expect("set before the rollout");
+        let part = RolloutPart {
+            format: RolloutPart::FORMAT.to_owned(),
+            update: self.update,
+            worker,
+            num_envs,
+            steps: rollout.steps,
+            obs_size: rollout.obs_size,
+            action_size: rollout.action_size,
+            obs: rollout.obs.clone(),
+            actions: rollout.actions.clone(),
+            log_probs: rollout.log_probs.clone(),
+            values: rollout.values.clone(),
+            rewards: rollout.rewards.clone(),
+            ends: rollout.ends.clone(),
+            next_values: rollout.next_values.clone(),
+            normalizer: self.normalizer.clone(),
+            reward_normalizer: self.reward_normalizer.clone(),
+            normalizer_delta: deltas.obs,
+            reward_normalizer_delta: deltas.reward,
+            rng_word_pos: rng.get_word_pos(),
+            episodes,
+            rollout_s: start.elapsed().as_secs_f64(),
+        };
+        self.rollout = Some(rollout);
+        Ok(part)
+    }
+
+    /// One update from rollouts collected by workers ([`collect_part`](Self::collect_part)
+    /// on trainers loaded from this one's current state), in worker order 0, 1, ...:
+    /// their envs side by side as one rollout, the normalisers merged (one part: the
+    /// worker's, exactly), then the PPO epochs with the RNG that worker 0's collection
+    /// left. One part gives exactly the update [`update`](Self::update) gives on the
+    /// worker's env.
+    pub fn update_from_parts(
+        &mut self,
+        parts: &[RolloutPart],
+    ) -> Result<UpdateStats, AdapterError> {
+        let (o, a) = (self.policy.obs_size(), self.policy.action_size());
+        if parts.is_empty() {
+            return Err(AdapterError::Rollout("no rollout parts".into()));
+        }
+        for (i, p) in parts.iter().enumerate() {
+            p.check()?;
+            let problem = if p.worker as usize != i {
+                Some(format!(
+                    "part {i} is worker {}'s: pass the parts in worker order",
+                    p.worker
+                ))
+            } else if p.update != self.update {
+                Some(format!(
+                    "worker {} collected for update {}, the trainer is at update {}",
+                    p.worker, p.update, self.update
+                ))
+            } else if (p.obs_size, p.action_size, p.steps) != (o, a, self.config.num_steps) {
+                Some(format!(
+                    "worker {}: observations of {}, actions of {}, {} steps; the trainer has {o}, {a}, {}",
+                    p.worker, p.obs_size, p.action_size, p.steps, self.config.num_steps
+                ))
+            } else {
+                None
+            };
+            if let Some(problem) = problem {
+                return Err(AdapterError::Rollout(problem));
+            }
+        }
+        let num_envs = parts.iter().map(|p| p.num_envs).sum();
+        let batch = self.check_batch(num_envs)?;
+        let mut rollout = self.take_rollout(num_envs);
+        let mut env0 = 0;
+        for p in parts {
+            let k = p.num_envs;
+            for t in 0..=p.steps {
+                let (from, to) = (t * k * o, (t * num_envs + env0) * o);
+                rollout.obs[to..to + k * o].copy_from_slice(&p.obs[from..from + k * o]);
+                if t == p.steps {
+                    break;
+                }
+                let (from, to) = (t * k, t * num_envs + env0);
+                rollout.actions[to * a..(to + k) * a]
+                    .copy_from_slice(&p.actions[from * a..(from + k) * a]);
+                rollout.log_probs[to..to + k].copy_from_slice(&p.log_probs[from..from + k]);
+                rollout.values[to..to + k].copy_from_slice(&p.values[from..from + k]);
+                rollout.rewards[to..to + k].copy_from_slice(&p.rewards[from..from + k]);
+                rollout.ends[to..to + k].copy_from_slice(&p.ends[from..from + k]);
+            }
+            rollout.next_values[env0..env0 + k].copy_from_slice(&p.next_values);
+            env0 += k;
+        }
+        if let [p] = parts {
+            self.normalizer = p.normalizer.clone();
+            self.reward_normalizer = p.reward_normalizer.clone();
+        } else {
+            for p in parts {
+                self.normalizer.merge(&p.normalizer_delta);
+                self.reward_normalizer.merge(&p.reward_normalizer_delta);
+            }
+        }
+        let mut episodes = EpisodeTotals::default();
+        for p in parts {
+            episodes.merge(&p.episodes);
+        }
+        let rollout_s = parts.iter().map(|p| p.rollout_s).fold(0.0, f64::max);
+        let mut rng = stream_rng(self.config.seed, self.update);
+        rng.set_word_pos(parts[0].rng_word_pos);
+        self.finish(rollout, batch, &mut rng, &episodes, rollout_s)
+    }
+
+    /// Checks that `env` has the policy's observation and action sizes and autoresets in
+    /// the same step.
+    fn check_env(&self, env: &dyn VectorEnv) -> Result<(), AdapterError> {
         let mode = env.autoreset_mode();
         if mode != AutoresetMode::SameStep {
             return Err(AdapterError::AutoresetMode(mode.name()));
@@ -199,14 +361,20 @@ impl Trainer {
                 });
             }
         }
-        let num_envs = env.num_envs();
+        Ok(())
+    }
+
+    /// The env steps of an update of `num_envs` envs, checked against the bounds and the
+    /// minibatch split.
+    fn check_batch(&self, num_envs: usize) -> Result<usize, AdapterError> {
         let batch = num_envs
             .checked_mul(self.config.num_steps)
             .filter(|&b| b <= MAX_BATCH_STEPS)
             .ok_or_else(|| AdapterError::Config {
                 field: "num_steps",
                 problem: format!(
-                    "{num_envs} envs x {} steps exceed the {MAX_BATCH_STEPS} env steps one                      update may hold",
+                    "{num_envs} envs x {} steps exceed the {MAX_BATCH_STEPS} env steps one \
+                     update may hold",
                     self.config.num_steps
                 ),
             })?;
@@ -221,21 +389,38 @@ impl Trainer {
                 ),
             });
         }
-        let mut rollout = match self.rollout.take() {
+        Ok(batch)
+    }
+
+    /// The rollout buffers for `num_envs` envs (last update's, when they fit).
+    fn take_rollout(&mut self, num_envs: usize) -> Rollout {
+        match self.rollout.take() {
             Some(r) if r.num_envs == num_envs => r,
-            _ => Rollout::new(num_envs, self.config.num_steps, obs_size, action_size),
-        };
-        let mut rng = stream_rng(self.config.seed, self.update);
+            _ => Rollout::new(
+                num_envs,
+                self.config.num_steps,
+                self.policy.obs_size(),
+                self.policy.action_size(),
+            ),
+        }
+    }
+
+    /// GAE and the PPO epochs over a collected rollout; the update's statistics.
+    fn finish(
+        &mut self,
+        mut rollout: Rollout,
+        batch: usize,
+        rng: &mut ChaCha8Rng,
+        episodes: &EpisodeTotals,
+        rollout_s: f64,
+    ) -> Result<UpdateStats, AdapterError> {
         let learning_rate = if self.config.anneal_lr {
             let done = self.global_step as f64 / self.config.total_steps as f64;
             self.config.learning_rate * (1.0 - done).max(0.0)
         } else {
             self.config.learning_rate
         };
-
         let start = Instant::now();
-        let episodes = self.collect(env, &mut rng, &mut rollout)?;
-        let rollout_s = start.elapsed().as_secs_f64();
         gae(
             &rollout.rewards,
             &rollout.values,
@@ -246,8 +431,9 @@ impl Trainer {
             &mut rollout.advantages,
             &mut rollout.returns,
         );
-        let losses = self.optimise(&mut rollout, &mut rng, learning_rate)?;
-        let total_s = start.elapsed().as_secs_f64();
+        let losses = self.optimise(&mut rollout, rng, learning_rate)?;
+        let optimise_s = start.elapsed().as_secs_f64();
+        let total_s = rollout_s + optimise_s;
 
         let stats = UpdateStats {
             update: self.update,
@@ -271,7 +457,7 @@ impl Trainer {
             timing: UpdateTiming {
                 rollout_s,
                 env_s: episodes.env_s,
-                optimise_s: total_s - rollout_s,
+                optimise_s,
                 rollout_steps_per_s: batch as f64 / rollout_s,
                 steps_per_s: batch as f64 / total_s,
             },
@@ -392,6 +578,9 @@ impl Trainer {
             buf.discounted_f32[i] = buf.discounted[i] as f32;
         }
         self.reward_normalizer.update(&buf.discounted_f32);
+        if let Some(d) = &mut self.deltas {
+            d.reward.update(&buf.discounted_f32);
+        }
         let scale = (self.reward_normalizer.var()[0] + crate::normalizer::EPSILON).sqrt();
         let clip = crate::normalizer::CLIP;
         for i in 0..n {
@@ -407,6 +596,9 @@ impl Trainer {
     fn observe(&mut self, obs: &[f32], out: &mut [f32]) -> Result<(), AdapterError> {
         check_finite("observation", obs, self.normalizer.size())?;
         self.normalizer.update(obs);
+        if let Some(d) = &mut self.deltas {
+            d.obs.update(obs);
+        }
         self.normalizer.normalize(obs, out);
         Ok(())
     }
@@ -608,6 +800,7 @@ impl Trainer {
             update: header.updates_done,
             global_step: header.global_step,
             rollout: None,
+            deltas: None,
         })
     }
 }
@@ -675,8 +868,8 @@ impl Rollout {
 }
 
 /// Sums over the episodes finished in a rollout.
-#[derive(Default)]
-struct EpisodeTotals {
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub(crate) struct EpisodeTotals {
     count: usize,
     returns: f64,
     lengths: f64,
@@ -699,6 +892,25 @@ impl EpisodeTotals {
         let steps = episode.length.max(1) as f64;
         for (sum, term) in self.terms.iter_mut().zip(&episode.terms) {
             *sum += term / steps;
+        }
+    }
+
+    /// Adds another rollout's sums (the env seconds: the slower of the two).
+    fn merge(&mut self, other: &EpisodeTotals) {
+        self.count += other.count;
+        self.returns += other.returns;
+        self.lengths += other.lengths;
+        for (sum, t) in self.terms.iter_mut().zip(&other.terms) {
+            *sum += t;
+        }
+        self.terminated += other.terminated;
+        self.raw_reward += other.raw_reward;
+        self.env_s = self.env_s.max(other.env_s);
+        if let Some(theirs) = other.step_terms {
+            let sums = self.step_terms.get_or_insert([0.0; REWARD_TERMS]);
+            for (sum, t) in sums.iter_mut().zip(&theirs) {
+                *sum += t;
+            }
         }
     }
 
