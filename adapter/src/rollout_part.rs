@@ -78,6 +78,11 @@ impl RolloutPart {
         self.num_envs * self.steps
     }
 
+    /// Seconds the worker spent collecting it.
+    pub fn rollout_seconds(&self) -> f64 {
+        self.rollout_s
+    }
+
     /// The part as bytes (postcard).
     pub fn to_bytes(&self) -> Result<Vec<u8>, AdapterError> {
         postcard::to_stdvec(self).map_err(|e| {

@@ -1,5 +1,6 @@
 //! `gapsim`: the command line of the gapsim workspace.
 
+mod adapter_worker;
 mod bench;
 mod bench_planner;
 mod chart;
@@ -68,6 +69,9 @@ enum Command {
     ImitationGap(imitation_gap::GapArgs),
     /// Train the RL adapter (PPO) behind a frozen planner; resumable.
     TrainAdapter(train_adapter::TrainArgs),
+    /// Collect rollout parts for a distributed adapter run (`train-adapter
+    /// --external-rollouts`), one per request line on stdin.
+    AdapterWorker(adapter_worker::WorkerArgs),
     /// Train PlanTF by imitation of a suite's expert logs; resumable.
     TrainPlanner(train_planner::TrainPlannerArgs),
     /// Check gapsim's PlanTF network against the original network's golden outputs.
@@ -98,6 +102,7 @@ fn main() -> ExitCode {
         Command::MergeSuites(args) => merge_suites::merge(args),
         Command::Render(args) => render::render(args),
         Command::TrainAdapter(args) => train_adapter::train(args),
+        Command::AdapterWorker(args) => adapter_worker::worker(args),
         Command::ImitationGap(args) => imitation_gap::imitation_gap(args),
         Command::TrainPlanner(args) => train_planner::train_planner(args),
         Command::PlantfConformance(args) => plantf_conformance::conformance(args),

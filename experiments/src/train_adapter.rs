@@ -8,7 +8,7 @@ use crate::suite_run::load_scenarios;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use gapsim_adapter::tracker::ENV_CONFIG_KEY;
-use gapsim_adapter::{DeviceChoice, PpoConfig, Trainer, UpdateStats};
+use gapsim_adapter::{DeviceChoice, PpoConfig, RolloutPart, Trainer, UpdateStats};
 use gapsim_env::rl::{observation_layout, AutoresetMode, EnvConfig, VecEnv, REWARD_TERM_NAMES};
 use gapsim_env::scenario::write_atomic_bytes;
 use gapsim_env::sim::SimMode;
@@ -17,7 +17,6 @@ use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::sync::Arc;
 
 /// Arguments of `gapsim train-adapter`.
 #[derive(Args)]
@@ -85,22 +84,30 @@ pub struct TrainArgs {
     /// Stop (with a checkpoint) after this many updates of this invocation.
     #[arg(long)]
     stop_after: Option<u64>,
+    /// Collect no rollouts here: workers (`gapsim adapter-worker`) do, driven by
+    /// `python -m gapsim.distributed train-adapter`. Each update writes the run's state to
+    /// OUT/rollout-weights.safetensors, prints a JSON request line on stdout and reads a
+    /// JSON line `{"parts": [PATH, ...]}` (the workers' parts, in worker order, --num-envs
+    /// envs together) from stdin; other output goes to stderr.
+    #[arg(long)]
+    external_rollouts: bool,
 }
 
-/// What fixes a run: stored in run.json, checked on resume.
+/// What fixes a run: stored in run.json, checked on resume (and read by the rollout
+/// workers of a distributed run).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-struct RunSpec {
-    suite: String,
-    per_type: usize,
-    suite_seed: u64,
-    planner: String,
+pub(crate) struct RunSpec {
+    pub(crate) suite: String,
+    pub(crate) per_type: usize,
+    pub(crate) suite_seed: u64,
+    pub(crate) planner: String,
     #[serde(default = "every_iteration")]
-    replan_interval: usize,
-    num_envs: usize,
-    env: EnvConfig,
-    ppo: PpoConfig,
+    pub(crate) replan_interval: usize,
+    pub(crate) num_envs: usize,
+    pub(crate) env: EnvConfig,
+    pub(crate) ppo: PpoConfig,
     #[serde(default)]
-    init_from: Option<PathBuf>,
+    pub(crate) init_from: Option<PathBuf>,
 }
 
 /// The replan interval of run descriptions written before it was recorded.
@@ -358,18 +365,32 @@ pub fn train(args: TrainArgs) -> Result<ExitCode> {
         (trainer, csv_header())
     };
 
-    let (suite_name, scenarios) =
-        load_scenarios(&args.suite, args.suite_seed, Some(args.per_type))?;
-    if scenarios.is_empty() {
-        bail!("{suite_name}: no scenarios");
-    }
-    let scenarios: Arc<[_]> = scenarios.into();
-    let mut env = VecEnv::new(
-        scenarios.clone(),
-        planner.env_planner()?,
-        args.num_envs,
-        env_config.clone(),
-    )?;
+    // in a distributed run the human-readable lines go to stderr: stdout carries requests
+    let say = |line: String| {
+        if args.external_rollouts {
+            eprintln!("{line}");
+        } else {
+            println!("{line}");
+        }
+    };
+    let (suite_name, mut source, scenario_count) = if args.external_rollouts {
+        let weights = args.out.join("rollout-weights.safetensors");
+        (args.suite.clone(), Rollouts::External { weights }, None)
+    } else {
+        let (suite_name, scenarios) =
+            load_scenarios(&args.suite, args.suite_seed, Some(args.per_type))?;
+        if scenarios.is_empty() {
+            bail!("{suite_name}: no scenarios");
+        }
+        let count = scenarios.len();
+        let env = VecEnv::new(
+            scenarios.into(),
+            planner.env_planner()?,
+            args.num_envs,
+            env_config.clone(),
+        )?;
+        (suite_name, Rollouts::Local(Box::new(env)), Some(count))
+    };
     let meta = serde_json::json!({
         ENV_CONFIG_KEY: env_config,
         "git_revision": git_revision(),
@@ -378,9 +399,9 @@ pub fn train(args: TrainArgs) -> Result<ExitCode> {
         "replan_interval": args.replan_interval,
         "num_envs": args.num_envs,
     });
-    println!(
-        "training the RL adapter: {} scenarios of {suite_name}, planner {}, {} vehicle, {} agents, {} envs, {} env steps ({} preset), seed {}",
-        scenarios.len(),
+    say(format!(
+        "training the RL adapter: {} of {suite_name}, planner {}, {} vehicle, {} agents, {} envs, {} env steps ({} preset), seed {}",
+        scenario_count.map_or("the scenarios".into(), |n| format!("{n} scenarios")),
         args.planner,
         args.vehicle_model,
         args.agents,
@@ -388,7 +409,7 @@ pub fn train(args: TrainArgs) -> Result<ExitCode> {
         ppo.total_steps,
         args.preset,
         args.seed
-    );
+    ));
     let bar = ProgressBar::new(ppo.total_steps);
     bar.set_style(
         ProgressStyle::with_template(
@@ -408,7 +429,21 @@ pub fn train(args: TrainArgs) -> Result<ExitCode> {
     let mut this_run = 0;
     let mut last: Option<UpdateStats> = None;
     while trainer.global_step() < ppo.total_steps {
-        let stats = trainer.update(&mut env)?;
+        let stats = match &mut source {
+            Rollouts::Local(env) => trainer.update(env.as_mut())?,
+            Rollouts::External { weights } => {
+                match external_update(&mut trainer, weights, &layout, &meta, args.num_envs)? {
+                    Some(stats) => stats,
+                    None => {
+                        say(format!(
+                            "stdin closed at update {}: stopping",
+                            trainer.updates_done()
+                        ));
+                        break;
+                    }
+                }
+            }
+        };
         log.push_str(&csv_row(&stats));
         bar.set_position(stats.global_step.min(ppo.total_steps));
         let mut msg = format!("{:.0} steps/s", stats.timing.steps_per_s);
@@ -430,16 +465,16 @@ pub fn train(args: TrainArgs) -> Result<ExitCode> {
     save(&trainer, &log)?;
     bar.finish_and_clear();
     if let Some(s) = last {
-        println!(
+        say(format!(
             "update {}: {} env steps, {} episodes, mean return {}, {:.0} env steps/s",
             s.update,
             s.global_step,
             s.episodes,
             s.mean_return.map_or("-".into(), |r| format!("{r:.2}")),
             s.timing.steps_per_s
-        );
+        ));
     }
-    println!(
+    say(format!(
         "wrote {} ({}), log.csv, learning_curve.png, run.json",
         ckpt.display(),
         if trainer.global_step() >= ppo.total_steps {
@@ -447,6 +482,83 @@ pub fn train(args: TrainArgs) -> Result<ExitCode> {
         } else {
             "resume with --resume"
         }
-    );
+    ));
     Ok(ExitCode::SUCCESS)
+}
+
+/// Where an update's rollout comes from.
+enum Rollouts {
+    /// This process's envs.
+    Local(Box<VecEnv>),
+    /// Workers in other processes (`--external-rollouts`), which load the run's state from
+    /// `weights`.
+    External { weights: PathBuf },
+}
+
+/// A request for the next update's rollout parts, one JSON line on stdout.
+#[derive(Debug, Serialize, Deserialize)]
+pub(crate) struct RolloutRequest {
+    /// The update the parts are for.
+    pub(crate) update: u64,
+    /// The run's state, for the workers to load.
+    pub(crate) weights: PathBuf,
+}
+
+/// The driver's answer, one JSON line on stdin.
+#[derive(Debug, Deserialize)]
+struct RolloutReply {
+    /// The workers' part files, in worker order.
+    parts: Vec<PathBuf>,
+}
+
+/// One update from external workers: the state to `weights`, a request on stdout, the
+/// parts' paths from stdin. `None` when stdin is closed (the driver stopped). The timings
+/// are the learner's wall clock: waiting for the parts (transport included) and the epochs.
+fn external_update(
+    trainer: &mut Trainer,
+    weights: &Path,
+    layout: &str,
+    meta: &serde_json::Value,
+    num_envs: usize,
+) -> Result<Option<UpdateStats>> {
+    use std::io::{BufRead, Write};
+    let start = std::time::Instant::now();
+    trainer.save(weights, layout, meta)?;
+    let request = RolloutRequest {
+        update: trainer.updates_done(),
+        weights: weights.to_path_buf(),
+    };
+    let mut stdout = std::io::stdout().lock();
+    writeln!(stdout, "{}", serde_json::to_string(&request)?)?;
+    stdout.flush()?;
+    let mut line = String::new();
+    if std::io::stdin().lock().read_line(&mut line)? == 0 {
+        return Ok(None);
+    }
+    let reply: RolloutReply = serde_json::from_str(&line).with_context(|| {
+        format!("--external-rollouts: expected {{\"parts\": [PATH, ...]}} on stdin, got {line:?}")
+    })?;
+    let parts = reply
+        .parts
+        .iter()
+        .map(|p| {
+            let bytes = std::fs::read(p)
+                .with_context(|| format!("cannot read the part {}", p.display()))?;
+            Ok(RolloutPart::from_bytes(&bytes, &p.display().to_string())?)
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let envs: usize = parts.iter().map(RolloutPart::num_envs).sum();
+    if envs != num_envs {
+        bail!(
+            "the workers' parts hold {envs} envs, the run has --num-envs {num_envs}: give the workers {num_envs} envs in all"
+        );
+    }
+    let waited = start.elapsed().as_secs_f64();
+    let mut stats = trainer.update_from_parts(&parts)?;
+    let batch = parts.iter().map(RolloutPart::env_steps).sum::<usize>() as f64;
+    let t = &mut stats.timing;
+    t.rollout_s = waited;
+    t.rollout_steps_per_s = batch / waited;
+    t.steps_per_s = batch / (waited + t.optimise_s);
+    Ok(Some(stats))
 }

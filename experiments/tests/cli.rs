@@ -1276,3 +1276,129 @@ fn suite_parts_merge_to_the_generated_suite_byte_for_byte() {
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("generate synth-val14 in parts"));
 }
+
+/// The two processes of a distributed adapter run, driven by hand as
+/// `gapsim.distributed.train_adapter` drives them: `train-adapter --external-rollouts`
+/// requests a part, `adapter-worker` answers a bad line with an error line and a good one
+/// with the part, the learner updates from it; a closed stdin stops the learner with a
+/// checkpoint that `--resume` continues. The update equals the one a single-process
+/// `train-adapter` makes. Bad worker arguments are named.
+#[test]
+fn train_adapter_with_external_rollouts_and_an_adapter_worker() {
+    use std::io::{BufRead, BufReader, Write};
+    let d = scratch_dir("external-rollouts");
+    let scenario = womd_scenario(&d);
+    // stdin closed at once: the learner asks for update 0's parts and stops
+    let first = train(&d, &scenario, "ext", &["--external-rollouts"]);
+    let stderr = String::from_utf8_lossy(&first.stderr);
+    assert!(first.status.success(), "{stderr}");
+    assert!(stderr.contains("stdin closed at update 0"), "{stderr}");
+    let request: Value = serde_json::from_slice(&first.stdout).unwrap();
+    assert_eq!(request["update"], 0);
+    let weights = request["weights"].as_str().unwrap().to_owned();
+    assert!(d.join("ext/checkpoint.safetensors").is_file());
+
+    let mut worker = gapsim()
+        .arg("adapter-worker")
+        .arg("--run")
+        .arg(d.join("ext/run.json"))
+        .args(["--worker", "0", "--num-envs", "4"])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let part = d.join("part-0.bin");
+    let mut stdin = worker.stdin.take().unwrap();
+    writeln!(stdin, "hello").unwrap();
+    writeln!(stdin, "{}", json!({"weights": weights, "out": part})).unwrap();
+    drop(stdin);
+    let replies: Vec<Value> = BufReader::new(worker.stdout.take().unwrap())
+        .lines()
+        .map(|l| serde_json::from_str(&l.unwrap()).unwrap())
+        .collect();
+    assert!(worker.wait().unwrap().success());
+    assert_eq!(replies.len(), 2, "{replies:?}");
+    let error = replies[0]["error"].as_str().unwrap();
+    assert!(
+        error.contains("worker 0") && error.contains("\"weights\""),
+        "{error}"
+    );
+    assert_eq!(replies[1]["update"], 0);
+    assert_eq!(replies[1]["env_steps"], 4 * 64);
+
+    // the learner resumes, updates from the part, asks for update 1 and stops
+    let mut learner = gapsim();
+    learner
+        .arg("train-adapter")
+        .arg("--suite")
+        .arg(&scenario)
+        .args([
+            "--steps",
+            "1536",
+            "--num-envs",
+            "4",
+            "--checkpoint-every",
+            "4",
+        ])
+        .arg("--ppo")
+        .arg(d.join("ppo.json"))
+        .arg("--out")
+        .arg(d.join("ext"))
+        .args(["--external-rollouts", "--resume"])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
+    let mut child = learner.spawn().unwrap();
+    writeln!(
+        child.stdin.take().unwrap(),
+        "{}",
+        json!({ "parts": [part] })
+    )
+    .unwrap();
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("stdin closed at update 1"), "{stderr}");
+    let local = train(&d, &scenario, "local", &["--stop-after", "1"]);
+    assert!(local.status.success());
+    assert_eq!(
+        log_without_timings(&d.join("ext/log.csv")),
+        log_without_timings(&d.join("local/log.csv"))
+    );
+
+    for (args, expected) in [
+        (
+            vec!["--worker", "256", "--num-envs", "4"],
+            "--worker 256: expected 0 to 255",
+        ),
+        (
+            vec!["--worker", "0", "--num-envs", "0"],
+            "worker 0: the envs",
+        ),
+    ] {
+        let out = gapsim()
+            .arg("adapter-worker")
+            .arg("--run")
+            .arg(d.join("ext/run.json"))
+            .args(args)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success() && err.contains(expected), "{err}");
+    }
+    let out = gapsim()
+        .args([
+            "adapter-worker",
+            "--run",
+            "missing.json",
+            "--worker",
+            "0",
+            "--num-envs",
+            "1",
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--run: cannot read missing.json"), "{err}");
+}

@@ -186,3 +186,106 @@ def test_generation_from_one_or_two_workers_is_identical(cluster, tmp_path):
     mtime = part.stat().st_mtime_ns
     assert distributed.generate("synth-train", tmp_path / "two", per_type=2, shards=2) == two
     assert part.stat().st_mtime_ns == mtime
+
+
+PPO = '{"num_steps": 64, "num_minibatches": 2, "update_epochs": 2, "hidden": [8]}'
+#: log.csv's wall-clock columns, the only ones that differ between identical runs
+TIMING = ("rollout_s", "optimise_s", "steps_per_s")
+
+
+def training_log(run: Path) -> list[dict[str, str]]:
+    rows = (run / "log.csv").read_text().splitlines()
+    header = rows[0].split(",")
+    return [
+        {k: v for k, v in zip(header, row.split(",")) if k not in TIMING} for row in rows[1:]
+    ]
+
+
+def same_training(a: Path, b: Path) -> None:
+    """The same log (but for timings) and the same checkpoint tensors, bit for bit."""
+    from safetensors.numpy import load_file
+
+    assert training_log(a) == training_log(b)
+    ta = load_file(str(a / "checkpoint.safetensors"))
+    tb = load_file(str(b / "checkpoint.safetensors"))
+    assert sorted(ta) == sorted(tb)
+    for name in ta:
+        assert (ta[name] == tb[name]).all(), name
+
+
+def adapter_processes(worker: int) -> list[int]:
+    pids = []
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            argv = (proc / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if b"adapter-worker" in argv and argv[argv.index(b"--worker") + 1] == str(worker).encode():
+            pids.append(int(proc.name))
+    return pids
+
+
+def test_training_with_one_worker_equals_train_adapter(cluster, suite_file, tmp_path):
+    (tmp_path / "ppo.json").write_text(PPO)
+    args = ["--num-envs", "4", "--steps", "1024", "--ppo", str(tmp_path / "ppo.json")]
+    local = subprocess.run(
+        [
+            *(distributed.gapsim_binary(), "train-adapter", "--suite", str(suite_file)),
+            *args,
+            *("--out", str(tmp_path / "local")),
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert local.returncode == 0, local.stderr
+    last = distributed.train_adapter(
+        suite_file, tmp_path / "ray", workers=1, num_envs=4, steps=1024, ppo=tmp_path / "ppo.json"
+    )
+    same_training(tmp_path / "local", tmp_path / "ray")
+    assert last["update"] == "3" and last["global_step"] == "1024"
+    assert last["env_steps_per_s"] > 0
+
+
+def test_two_workers_train_deterministically_through_a_killed_worker(cluster, suite_file, tmp_path):
+    (tmp_path / "ppo.json").write_text(PPO)
+    # 8 updates: the kill after the first leaves the run 7 requests to the new process
+    kwargs = dict(workers=2, num_envs=6, steps=8 * 384, ppo=tmp_path / "ppo.json")
+    distributed.train_adapter(suite_file, tmp_path / "a", **kwargs)
+    # the same run, and worker 1's process killed once it has answered a request: the actor
+    # starts a new one and asks again
+    result: dict = {}
+    run = threading.Thread(
+        target=lambda: result.update(distributed.train_adapter(suite_file, tmp_path / "b", **kwargs))
+    )
+    run.start()
+    killed = None
+    deadline = time.monotonic() + 120
+    while killed is None and time.monotonic() < deadline and run.is_alive():
+        pids = adapter_processes(1)
+        if pids and (tmp_path / "b" / "parts" / "part-001.bin").is_file():
+            os.kill(pids[0], signal.SIGKILL)
+            killed = pids[0]
+        time.sleep(0.02)
+    run.join(timeout=300)
+    assert killed is not None, "worker 1's process was never seen running"
+    assert result["global_step"] == str(8 * 384)
+    same_training(tmp_path / "a", tmp_path / "b")
+    # a run stopped after one update and resumed equals the run done in one go
+    distributed.train_adapter(suite_file, tmp_path / "c", stop_after=1, **kwargs)
+    assert len(training_log(tmp_path / "c")) == 1
+    distributed.train_adapter(suite_file, tmp_path / "c", resume=True, **kwargs)
+    same_training(tmp_path / "a", tmp_path / "c")
+    # and two workers are not one: each draws from its own part of the random stream
+    distributed.train_adapter(suite_file, tmp_path / "one", **dict(kwargs, workers=1))
+    assert training_log(tmp_path / "one") != training_log(tmp_path / "b")
+
+
+def test_training_errors_are_named(cluster, suite_file, tmp_path):
+    with pytest.raises(ValueError, match="workers: 5, expected 1 to min"):
+        distributed.train_adapter(suite_file, tmp_path / "out", workers=5, num_envs=4)
+    with pytest.raises(FileNotFoundError, match="plantf:nowhere.safetensors"):
+        distributed.train_adapter(suite_file, tmp_path / "out", planner="plantf:nowhere.safetensors")
+    with pytest.raises(RuntimeError, match="unknown --preset 'fast'"):
+        distributed.train_adapter(suite_file, tmp_path / "out", workers=1, num_envs=4, preset="fast")

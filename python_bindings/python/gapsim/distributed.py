@@ -1,4 +1,4 @@
-"""Suite evaluation on a Ray cluster: ``python -m gapsim.distributed simulate ...``.
+"""gapsim on a Ray cluster: ``python -m gapsim.distributed simulate|generate|train-adapter``.
 
 The suite is split into ``shards`` contiguous parts. Each part is one Ray task that runs
 ``gapsim simulate --shard I/N`` (the Rust simulator, so every planner and tracker the
@@ -15,6 +15,12 @@ writes for the same suite on one machine.
   error row, as in ``gapsim simulate``; a run restarted with the same ``out`` reuses the
   shards already written.
 
+Scenario generation (``generate``) runs the same way, by seed ranges. Adapter training
+(``train-adapter``) keeps one Ray actor per rollout worker, each a ``gapsim adapter-worker``
+process with its Rust envs and its copy of the policy; the PPO update runs on the driver in
+``gapsim train-adapter --external-rollouts`` (the native tch PPO), and the weights go to the
+actors through the object store every update.
+
 Ray is an optional dependency: ``pip install ./python_bindings[ray]``.
 """
 
@@ -28,6 +34,8 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import threading
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -270,6 +278,202 @@ def generate(
     return target
 
 
+class _RolloutWorker:
+    """A Ray actor's body: one ``gapsim adapter-worker`` process with its envs, kept for
+    the whole run, that answers one request per update. A process killed by a signal is
+    started again and asked again (its part depends only on the weights and the worker)."""
+
+    def __init__(
+        self,
+        binary: str,
+        run_json: bytes,
+        suite: bytes,
+        suite_suffix: str,
+        planner: str,
+        planner_file: bytes | None,
+        worker: int,
+        num_envs: int,
+    ) -> None:
+        self._dir = Path(tempfile.mkdtemp(prefix=f"gapsim-worker-{worker}-"))
+        self._argv = [
+            *(binary, "adapter-worker", "--run", _materialise(run_json, ".json")),
+            *("--suite", _materialise(suite, suite_suffix)),
+            *("--worker", str(worker), "--num-envs", str(num_envs)),
+        ]
+        if planner_file is not None:
+            prefix = next(p for p in _FILE_SPECS if planner.startswith(p))
+            self._argv += ["--planner", prefix + _materialise(planner_file, Path(planner).suffix)]
+        self._worker = worker
+        self._start()
+
+    def _start(self) -> None:
+        self._log = open(self._dir / "stderr.log", "w+b")  # noqa: SIM115 - the process's stderr
+        # one thread per process: the actor holds one CPU of the cluster
+        env = dict(os.environ, RAYON_NUM_THREADS=os.environ.get("RAYON_NUM_THREADS", "1"))
+        self._process = subprocess.Popen(
+            self._argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._log, env=env, text=True
+        )
+
+    def _ask(self, request: dict[str, str]) -> dict[str, Any] | None:
+        """The process's reply, or None when it has exited."""
+        assert self._process.stdin is not None and self._process.stdout is not None
+        try:
+            self._process.stdin.write(json.dumps(request) + "\n")
+            self._process.stdin.flush()
+        except BrokenPipeError:
+            return None
+        line = self._process.stdout.readline()
+        return json.loads(line) if line else None
+
+    def rollout(self, weights: bytes) -> bytes:
+        """The worker's part of the update whose state ``weights`` holds (bytes)."""
+        weights_path = self._dir / "weights.safetensors"
+        part_path = self._dir / "part.bin"
+        _write_atomic(weights_path, weights)
+        request = {"weights": str(weights_path), "out": str(part_path)}
+        reply = self._ask(request)
+        if reply is None and self._process.wait() < 0:
+            self._start()
+            reply = self._ask(request)
+        if reply is None:
+            self._log.seek(0)
+            tail = self._log.read().decode(errors="replace").strip()[-2000:]
+            raise RuntimeError(
+                f"rollout worker {self._worker}: gapsim adapter-worker exited ({self._process.wait()}): {tail}"
+            )
+        if "error" in reply:
+            raise RuntimeError(reply["error"])
+        return part_path.read_bytes()
+
+
+def train_adapter(
+    suite: str | os.PathLike[str],
+    out: str | os.PathLike[str],
+    workers: int | None = None,
+    num_envs: int = 128,
+    planner: str = "log-replay",
+    replan_interval: int = 1,
+    vehicle_model: str = "kinematic",
+    agents: str = "log",
+    preset: str = "default",
+    steps: int | None = None,
+    seed: int = 1,
+    ppo: str | os.PathLike[str] | None = None,
+    env: str | os.PathLike[str] | None = None,
+    init_from: str | os.PathLike[str] | None = None,
+    checkpoint_every: int = 10,
+    resume: bool = False,
+    stop_after: int | None = None,
+    address: str | None = None,
+    max_restarts: int = 3,
+    binary: str | os.PathLike[str] | None = None,
+) -> dict[str, Any]:
+    """Trains the RL adapter with PPO whose rollouts ``workers`` Ray actors collect
+    (default: the cluster's CPUs), ``num_envs`` envs split among them.
+
+    Each actor keeps one ``gapsim adapter-worker`` process (the Rust envs, the frozen
+    planner and its copy of the policy) for the whole run; the update runs on the driver in
+    ``gapsim train-adapter --external-rollouts`` (the native tch PPO), which writes ``out``
+    as ``gapsim train-adapter`` does (checkpoint, log.csv, run.json; ``resume`` continues
+    it, ``stop_after`` stops after that many updates with a checkpoint). Every update the run's state is broadcast through the object store and each
+    worker returns its part. A run is a function of the seed and of how the envs are split
+    among the workers; one worker gives exactly ``gapsim train-adapter``'s run. An actor
+    that dies is restarted and its part collected again, with the same result.
+
+    Returns the run's last log.csv row as a dict (strings), with ``env_steps_per_s``: the
+    env steps of this call over its wall-clock time on the driver (start-up included).
+    """
+    ray = _ray()
+    binary = gapsim_binary(binary)
+    suite_path = Path(suite)
+    if not suite_path.is_file():
+        raise FileNotFoundError(f"suite {suite_path}: not a file (a suite .bin or a scenario JSON)")
+    out = Path(out)
+    planner_file = None
+    prefix = next((p for p in _FILE_SPECS if planner.startswith(p)), None)
+    if prefix:
+        path = Path(planner[len(prefix) :])
+        if not path.is_file():
+            raise FileNotFoundError(f"{planner}: {path} is not a file")
+        planner_file = path.read_bytes()
+    if not ray.is_initialized():
+        ray.init(address=address, include_dashboard=False, logging_level="warning")
+    if workers is None:
+        workers = max(1, int(ray.cluster_resources().get("CPU", 1)))
+    if not 1 <= workers <= min(256, num_envs):
+        raise ValueError(f"workers: {workers}, expected 1 to min(256, num_envs = {num_envs})")
+    split = [num_envs // workers + (i < num_envs % workers) for i in range(workers)]
+
+    argv = [
+        *(binary, "train-adapter", "--suite", str(suite_path), "--planner", planner),
+        *("--replan-interval", str(replan_interval), "--vehicle-model", vehicle_model),
+        *("--agents", agents, "--preset", preset, "--seed", str(seed)),
+        *("--num-envs", str(num_envs), "--checkpoint-every", str(checkpoint_every)),
+        *("--out", str(out), "--external-rollouts"),
+    ]
+    optional = {"--steps": steps, "--ppo": ppo, "--env": env, "--init-from": init_from, "--stop-after": stop_after}
+    for flag, value in optional.items():
+        if value is not None:
+            argv += [flag, str(value)]
+    if resume:
+        argv.append("--resume")
+    start = time.monotonic()
+    learner = subprocess.Popen(
+        argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    assert learner.stdin is not None and learner.stdout is not None
+    # the learner's stderr (its progress and messages) goes on to ours; its tail names a failure
+    tail: list[str] = []
+
+    def forward(stream: Any) -> None:
+        for text in stream:
+            sys.stderr.write(text)
+            tail.append(text)
+            del tail[:-20]
+
+    forwarder = threading.Thread(target=forward, args=(learner.stderr,), daemon=True)
+    forwarder.start()
+    actors: list[Any] = []
+    served = 0
+    try:
+        for line in learner.stdout:
+            request = json.loads(line)
+            if not actors:
+                actor = ray.remote(num_cpus=1, max_restarts=max_restarts, max_task_retries=max_restarts)(
+                    _RolloutWorker
+                )
+                run_json = ray.put((out / "run.json").read_bytes())
+                suite_ref = ray.put(suite_path.read_bytes())
+                actors = [
+                    actor.remote(binary, run_json, suite_ref, suite_path.suffix, planner, planner_file, i, n)
+                    for i, n in enumerate(split)
+                ]
+            weights = ray.put(Path(request["weights"]).read_bytes())
+            parts = ray.get([a.rollout.remote(weights) for a in actors])
+            paths = []
+            for i, part in enumerate(parts):
+                path = out / "parts" / f"part-{i:03d}.bin"
+                _write_atomic(path, part)
+                paths.append(str(path))
+            served += 1
+            learner.stdin.write(json.dumps({"parts": paths}) + "\n")
+            learner.stdin.flush()
+    finally:
+        # closing stdin stops the learner with a checkpoint if it is still waiting
+        learner.stdin.close()
+        code = learner.wait()
+        forwarder.join(timeout=10)
+        for a in actors:
+            ray.kill(a)
+    if code != 0:
+        raise RuntimeError(f"gapsim train-adapter --external-rollouts failed ({code}): {''.join(tail).strip()}")
+    rows = (out / "log.csv").read_text().splitlines()
+    last = dict(zip(rows[0].split(","), rows[-1].split(",")))
+    num_steps = json.loads((out / "run.json").read_text())["ppo"]["num_steps"]
+    last["env_steps_per_s"] = served * num_envs * num_steps / (time.monotonic() - start)
+    return last
+
+
 def _count_scenarios(suite: Path) -> int:
     """The number of scenarios in a suite file (a scenario JSON holds one)."""
     with open(suite, "rb") as f:
@@ -288,7 +492,7 @@ def _cluster_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m gapsim.distributed simulate ...``."""
+    """``python -m gapsim.distributed simulate|generate|train-adapter ...``."""
     parser = argparse.ArgumentParser(prog="python -m gapsim.distributed", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
     sim = sub.add_parser("simulate", help="run a suite as shards on Ray and merge them")
@@ -308,7 +512,54 @@ def main(argv: Sequence[str] | None = None) -> int:
     gen.add_argument("--per-type", type=int, help="scenarios per type for synth-train")
     gen.add_argument("--seed", type=int, default=0)
     _cluster_arguments(gen)
+    tr = sub.add_parser("train-adapter", help="PPO for the RL adapter with rollouts collected by Ray actors")
+    tr.add_argument("--suite", required=True, help="training suite file (.bin)")
+    tr.add_argument("--out", required=True, help="output folder, as gapsim train-adapter's")
+    tr.add_argument("--workers", type=int, help="rollout actors; default: the cluster's CPUs")
+    tr.add_argument("--num-envs", type=int, default=128, help="envs of all workers together")
+    tr.add_argument("--planner", default="log-replay")
+    tr.add_argument("--replan-interval", type=int, default=1)
+    tr.add_argument("--vehicle-model", default="kinematic")
+    tr.add_argument("--agents", default="log")
+    tr.add_argument("--preset", default="default")
+    tr.add_argument("--steps", type=int)
+    tr.add_argument("--seed", type=int, default=1)
+    tr.add_argument("--ppo", help="PPO config JSON, as gapsim train-adapter --ppo")
+    tr.add_argument("--env", help="env config JSON, as gapsim train-adapter --env")
+    tr.add_argument("--init-from", help="adapter checkpoint to fine-tune")
+    tr.add_argument("--checkpoint-every", type=int, default=10)
+    tr.add_argument("--resume", action="store_true")
+    tr.add_argument("--stop-after", type=int)
+    tr.add_argument("--address", help="Ray cluster address (auto, HOST:PORT); default: a local one")
+    tr.add_argument("--max-restarts", type=int, default=3)
     a = parser.parse_args(argv)
+    if a.command == "train-adapter":
+        last = train_adapter(
+            a.suite,
+            a.out,
+            workers=a.workers,
+            num_envs=a.num_envs,
+            planner=a.planner,
+            replan_interval=a.replan_interval,
+            vehicle_model=a.vehicle_model,
+            agents=a.agents,
+            preset=a.preset,
+            steps=a.steps,
+            seed=a.seed,
+            ppo=a.ppo,
+            env=a.env,
+            init_from=a.init_from,
+            checkpoint_every=a.checkpoint_every,
+            resume=a.resume,
+            stop_after=a.stop_after,
+            address=a.address,
+            max_restarts=a.max_restarts,
+        )
+        print(
+            f"update {last['update']}: {last['global_step']} env steps, "
+            f"{last['env_steps_per_s']:.0f} env steps/s over this run; wrote {a.out}"
+        )
+        return 0
     if a.command == "generate":
         path = generate(
             a.suite,
