@@ -19,7 +19,7 @@ pub struct SimulateArgs {
     /// a suite file, or a scenario JSON file.
     #[arg(long)]
     suite: String,
-    /// Planner: log-replay, idm, pdm-closed, plantf:PATH (a PlanTF checkpoint) or
+    /// Planner: log-replay, idm, pdm-closed, plantf:PATH (a PlanTF checkpoint, or the train-planner folder holding it) or
     /// torchscript:PATH (a TorchScript planner).
     #[arg(long, default_value = "log-replay")]
     planner: String,

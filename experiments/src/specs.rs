@@ -51,7 +51,15 @@ impl PlannerSpec {
     /// so that a bad file fails before any simulation); networks replan every iteration.
     pub fn parse(name: &str) -> Result<Self> {
         if let Some(path) = name.strip_prefix("plantf:") {
-            let file = WeightsFile::read(path).with_context(|| format!("--planner {name}"))?;
+            // a `train-planner --out` folder stands for its checkpoint
+            let dir = Path::new(path);
+            let checkpoint = dir.join("checkpoint.safetensors");
+            let path = if dir.is_dir() && checkpoint.is_file() {
+                checkpoint
+            } else {
+                dir.to_path_buf()
+            };
+            let file = WeightsFile::read(&path).with_context(|| format!("--planner {name}"))?;
             plantf_planner(&file).with_context(|| format!("--planner {name}"))?;
             return Ok(Self::PlanTf {
                 file: Arc::new(file),

@@ -947,12 +947,12 @@ fn train_planner_resumes_and_its_checkpoint_plans_everywhere() {
     );
 
     // planTF's replan interval: a network follows its plan between replans; a rule-based
-    // planner is told it plans every iteration
+    // planner is told it plans every iteration (the network named by its training folder)
     let replan = gapsim()
         .args(["simulate", "--suite"])
         .arg(&scenario)
         .arg("--planner")
-        .arg(format!("plantf:{}", ckpt.display()))
+        .arg(format!("plantf:{}", d.join("straight").display()))
         .args(["--tracker", "lqr", "--replan-interval", "4"])
         .output()
         .unwrap();
@@ -983,6 +983,17 @@ fn train_planner_resumes_and_its_checkpoint_plans_everywhere() {
     assert!(!bad.status.success());
     let err = String::from_utf8_lossy(&bad.stderr);
     assert!(err.contains("/nonexistent/plantf.safetensors"), "{err}");
+    // a folder without a checkpoint: named, and the I/O error said once
+    let folder = gapsim()
+        .args(["simulate", "--suite"])
+        .arg(&scenario)
+        .arg("--planner")
+        .arg(format!("plantf:{}", d.join("gap").display()))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&folder.stderr);
+    assert!(!folder.status.success() && err.contains("gap"), "{err}");
+    assert_eq!(err.matches("Is a directory").count(), 1, "{err}");
 }
 
 /// `train-planner --stream`: every epoch trains on 14 fresh scenarios, the closed-loop
