@@ -94,6 +94,7 @@ python-test: venv
 	# gapsim.distributed's tests run the command line: the dev build of `make test`'s cargo
 	# test (the same command, so nothing is rebuilt after it)
 	cargo test --workspace --locked --no-run
+	@bash scripts/ensure-chromium.sh
 	GAPSIM_BIN=$(CURDIR)/target/debug/gapsim $(VENV)/bin/python -m pytest -q python_bindings/tests
 
 # The fuzz tests (env/tests/fuzz.rs, adapter/tests/fuzz.rs, planner/tests/fuzz.rs) with many

@@ -16,6 +16,7 @@ pub mod map;
 pub mod metrics;
 pub mod planner;
 pub mod render;
+pub mod replay;
 pub mod rl;
 pub mod scenario;
 pub mod sim;

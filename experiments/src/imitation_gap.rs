@@ -142,7 +142,7 @@ pub fn imitation_gap(args: GapArgs) -> Result<ExitCode> {
             ] {
                 for (name, tracker) in list.iter() {
                     let label = format!("{planner} {suite} {agents} {vehicle_model} {name}");
-                    let run = run_suite(&scenarios, spec, tracker, model, mode, &label)?;
+                    let run = run_suite(&scenarios, spec, tracker, model, mode, &label, None)?;
                     let failed = run.rows.iter().filter(|r| r.error.is_some()).count();
                     eprintln!("{label}: {:.2} ({:.1} s)", run.final_score, run.wall_s);
                     entries.push(Entry {

@@ -15,6 +15,7 @@ mod merge_suites;
 mod planner_table;
 mod plantf_conformance;
 mod render;
+mod report;
 mod run_output;
 mod scenario;
 mod score;
@@ -81,6 +82,8 @@ enum Command {
     /// Inspect scenario files.
     #[command(subcommand)]
     Scenario(scenario::ScenarioCommand),
+    /// A static HTML scenario browser of a `simulate --out` run (and its `--record` replays).
+    Report(report::ReportArgs),
     /// Draw a scenario top-down (PNG at one time, or a GIF of the whole log).
     Render(render::RenderArgs),
 }
@@ -101,6 +104,7 @@ fn main() -> ExitCode {
         Command::MergeShards(args) => merge_shards::merge(args),
         Command::MergeSuites(args) => merge_suites::merge(args),
         Command::Render(args) => render::render(args),
+        Command::Report(args) => report::report(args),
         Command::TrainAdapter(args) => train_adapter::train(args),
         Command::AdapterWorker(args) => adapter_worker::worker(args),
         Command::ImitationGap(args) => imitation_gap::imitation_gap(args),

@@ -121,8 +121,9 @@ pub fn planner_table(args: PlannerTableArgs) -> Result<ExitCode> {
                                 "{suite} {} {} {kind}",
                                 planner_labels[p], tracker_labels[t]
                             );
-                            let run =
-                                run_suite(&scenarios, planner, tracker, &model, *mode, &label)?;
+                            let run = run_suite(
+                                &scenarios, planner, tracker, &model, *mode, &label, None,
+                            )?;
                             let failed = run.rows.iter().filter(|r| r.error.is_some()).count();
                             eprintln!(
                                 "{label}: {:.2} ({:.1} s, {failed} failed)",

@@ -3,10 +3,11 @@
 
 use crate::run_output::{parse_shard, shard_range, RunConfig, RunRecord, ShardFile, SHARD_FORMAT};
 use crate::specs::{PlannerSpec, TorchThreads, TrackerSpec};
-use crate::suite_run::{load_scenarios, run_suite};
+use crate::suite_run::{load_scenarios, run_suite, Recording};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use gapsim_env::dynamics::VehicleModel;
+use gapsim_env::replay::ReplayLabels;
 use gapsim_env::sim::SimMode;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -42,6 +43,10 @@ pub struct SimulateArgs {
     /// Write scenarios.csv, summary.json and timing.json here (with --shard: shard.json).
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Write each scenario's replay here (`SCENARIO.json`: map, ego, expert, plans, agents,
+    /// metric series), for `gapsim report` (closed loop only).
+    #[arg(long)]
+    record: Option<PathBuf>,
     /// Run only shard I of N of the suite (0 <= I < N; contiguous, in suite order) and
     /// write its shard.json into --out; `gapsim merge-shards` joins the shards into the
     /// files one run writes, byte for byte.
@@ -98,7 +103,24 @@ pub fn simulate(args: SimulateArgs) -> Result<ExitCode> {
         }
         None => None,
     };
-    let run = run_suite(&scenarios, &planner, &tracker, &model, mode, "simulating")?;
+    let recording = args.record.as_deref().map(|dir| Recording {
+        dir,
+        labels: ReplayLabels {
+            planner: args.planner.clone(),
+            tracker: args.tracker.clone(),
+            vehicle_model: model.name().to_owned(),
+            agents: args.agents.clone(),
+        },
+    });
+    let run = run_suite(
+        &scenarios,
+        &planner,
+        &tracker,
+        &model,
+        mode,
+        "simulating",
+        recording.as_ref(),
+    )?;
     let (rows, final_score, wall) = (&run.rows, run.final_score, run.wall_s);
     let mut per_type: BTreeMap<String, (f64, usize)> = BTreeMap::new();
     for r in rows {

@@ -5,12 +5,15 @@ use crate::generate::suite_path;
 use crate::specs::{PlannerSpec, TrackerSpec};
 use anyhow::{bail, Context, Result};
 use gapsim_env::dynamics::VehicleModel;
+use gapsim_env::metrics::closed_loop_score;
+use gapsim_env::replay::{Replay, ReplayLabels};
 use gapsim_env::scenario::generate::{generate_suite, suite_size};
 use gapsim_env::scenario::{load_scenario, load_suite, save_suite, Scenario};
 use gapsim_env::sim::{run_batch, run_batch_lockstep, PlanConsistency, SimMode, SimulationHistory};
 use gapsim_env::tracker::Controller;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::Path;
+use std::sync::Mutex;
 use std::time::Instant;
 
 /// Per-scenario outcome: metric (name, score) pairs and the score, or the error.
@@ -69,8 +72,33 @@ impl SuiteRun {
     }
 }
 
+/// Where a run's replays go (`simulate --record DIR`): one `SCENARIO.json` per scenario.
+pub struct Recording<'a> {
+    /// The folder.
+    pub dir: &'a Path,
+    /// The run's configuration, written into every replay.
+    pub labels: ReplayLabels,
+}
+
+/// The replay file of scenario `name` in a `--record` folder: `NAME.json`, with every
+/// character but ASCII letters, digits, `-`, `_` and `.` replaced by `_`.
+pub fn replay_file_name(name: &str) -> String {
+    let safe: String = name
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.') {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    format!("{safe}.json")
+}
+
 /// Runs every scenario with the planner, tracker and vehicle model in `mode`, with a
-/// progress bar labelled `label`, and scores it (CLS, or OLS in open loop).
+/// progress bar labelled `label`, and scores it (CLS, or OLS in open loop); with `record`,
+/// writes each closed-loop run's replay as it is scored.
 pub fn run_suite(
     scenarios: &[Scenario],
     planner: &PlannerSpec,
@@ -78,9 +106,18 @@ pub fn run_suite(
     model: &VehicleModel,
     mode: SimMode,
     label: &str,
+    record: Option<&Recording>,
 ) -> Result<SuiteRun> {
     // surface a tracker that cannot be built before the batch starts
     drop(tracker.build(model)?);
+    if let Some(r) = record {
+        if mode == SimMode::OpenLoop {
+            bail!("--record needs a closed-loop run (--mode closed)");
+        }
+        std::fs::create_dir_all(r.dir)
+            .with_context(|| format!("--record: cannot create {}", r.dir.display()))?;
+    }
+    let record_error: Mutex<Option<String>> = Mutex::new(None);
     let bar = ProgressBar::new(scenarios.len() as u64);
     bar.set_style(
         ProgressStyle::with_template(&format!(
@@ -96,10 +133,26 @@ pub fn run_suite(
             .expect("the tracker was built once above from the same checkpoint bytes")
     };
     let evaluate = |s: &Scenario, h: &SimulationHistory| {
-        (
-            gapsim_env::metrics::score_run(mode, s, h),
-            PlanConsistency::of_run(h),
-        )
+        let scored = match record {
+            Some(r) => {
+                let c = closed_loop_score(s, h);
+                let replay = Replay::new(s, h, &c, r.labels.clone());
+                let path = r.dir.join(replay_file_name(&s.name));
+                let written = serde_json::to_vec(&replay)
+                    .map_err(|e| e.to_string())
+                    .and_then(|bytes| {
+                        gapsim_env::atomic_file::write(&path, &bytes).map_err(|e| e.to_string())
+                    });
+                if let Err(e) = written {
+                    let mut first = record_error.lock().unwrap_or_else(|p| p.into_inner());
+                    first.get_or_insert(format!("--record: cannot write {}: {e}", path.display()));
+                }
+                let parts = c.metrics().iter().map(|m| (m.name, m.score)).collect();
+                (parts, c.score)
+            }
+            None => gapsim_env::metrics::score_run(mode, s, h),
+        };
+        (scored, PlanConsistency::of_run(h))
     };
     let progress = |done: usize, _: usize| bar.set_position(done as u64);
     let results = match planner.batch_planner()? {
@@ -125,6 +178,9 @@ pub fn run_suite(
         }
     };
     bar.finish_and_clear();
+    if let Some(e) = record_error.into_inner().unwrap_or_else(|p| p.into_inner()) {
+        bail!(e);
+    }
     let wall_s = start.elapsed().as_secs_f64();
     // merged in suite order: the same sums on any thread count
     let mut plan_consistency = PlanConsistency::default();

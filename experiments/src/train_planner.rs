@@ -275,6 +275,7 @@ fn closed_loop(ckpt: &Path, scenarios: &[Scenario]) -> Result<f64> {
         &model,
         SimMode::ClosedLoopNonReactive,
         "closed-loop validation",
+        None,
     )?;
     Ok(run.final_score)
 }
