@@ -199,7 +199,7 @@ pub fn report(args: ReportArgs) -> Result<ExitCode> {
                  <label>zoom <input id=\"zoom\" type=\"range\" min=\"1\" max=\"20\" value=\"6\"></label></div>\n\
                  <div class=\"legend\"><span><i style=\"background:rgba(214,39,40,0.9)\"></i>ego</span><span><i style=\"background:rgba(214,39,40,0.55)\"></i>logged expert (dashed box: now)</span>\
                  <span><i style=\"background:rgba(31,119,180,0.9)\"></i>plan</span><span><i style=\"background:rgba(31,119,180,0.75)\"></i>vehicles</span></div>\n\
-                 <div class=\"player\"><canvas id=\"view\" width=\"720\" height=\"560\"></canvas><div id=\"series\" class=\"series\"></div></div>",
+                 <div class=\"player\"><canvas id=\"view\" width=\"640\" height=\"540\"></canvas><div id=\"series\" class=\"series\"></div></div>",
                 escape(&row.name),
                 escape(&row.scenario_type),
                 escape(&replay.labels.planner),

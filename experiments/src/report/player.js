@@ -207,8 +207,20 @@
   }
   plot("ego speed [m/s]", R.ego_speed);
   plot("tracking error: ego against the plan's pose for that time [m]", R.tracking_error);
+  // what each metric's series holds (env/src/metrics/cls.rs)
+  const SERIES = {
+    no_ego_at_fault_collisions: "1 at an at-fault collision",
+    drivable_area_compliance: "largest corner distance outside the drivable area, capped at 1 m",
+    driving_direction_compliance: "progress along the lane over the last 1 s [m]",
+    ego_is_making_progress: "progress along the expert route [m]",
+    ego_progress_along_expert_route: "progress along the expert route [m]",
+    time_to_collision_within_bound: "time to collision [s] (gaps: none)",
+    speed_limit_compliance: "speed above the limit [m/s]",
+    ego_is_comfortable: "1 where every comfort bound holds",
+  };
   for (const m of R.metrics) {
-    plot(`${m.name} (score ${m.score.toFixed(3)})`, m.series);
+    const what = SERIES[m.name] ? `: ${SERIES[m.name]}` : "";
+    plot(`${m.name} ${m.score.toFixed(3)}${what}`, m.series);
   }
 
   function pause() {
