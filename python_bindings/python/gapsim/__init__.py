@@ -11,7 +11,9 @@
   next state, one step at a time;
 * suites: :func:`gapsim.load_suite`, :func:`gapsim.generate_suite`,
   :func:`gapsim.generate_scenario`, :func:`gapsim.resolve_suite`,
-  :func:`gapsim.import_scenarionet` (ScenarioNet datasets).
+  :func:`gapsim.import_scenarionet` (ScenarioNet datasets);
+* :func:`gapsim.record`: Rerun recordings of runs (``gapsim simulate --record`` replays),
+  several trackers of a scenario side by side (needs the ``[viewer]`` extra).
 
 The extension depends only on gapsim's torch-free core, so it loads whether or not torch
 was imported first. Rust errors arrive as Python exceptions with the Rust message
@@ -90,6 +92,15 @@ def _register_envs() -> None:
         )
 
 
+def record(replays, path, labels=None):  # noqa: ANN001, ANN201 - gapsim.recording.record's
+    """Writes one Rerun recording of one scenario's runs side by side: see
+    :func:`gapsim.recording.record` (imported on first use, so that ``import gapsim`` needs
+    no Rerun)."""
+    from gapsim.recording import record as _record
+
+    return _record(replays, path, labels)
+
+
 _register_envs()
 
 __all__ = [
@@ -113,6 +124,7 @@ __all__ = [
     "generate_suite",
     "import_scenarionet",
     "load_suite",
+    "record",
     "resolve_suite",
     "scenario_type_names",
     "simulate",

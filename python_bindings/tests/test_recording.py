@@ -1,0 +1,111 @@
+"""gapsim.record: Rerun recordings of simulated runs, read back through Rerun's dataframe
+API (a local catalog server over the .rrd): entity paths, frames on the simulation clock
+and logged values against the runs' own numbers."""
+
+import json
+import math
+import subprocess
+from pathlib import Path
+
+import gapsim
+import pytest
+import rerun as rr
+from gapsim import distributed
+from gapsim.recording import box_corners
+from gapsim.recording import main as recording_main
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory) -> tuple[Path, list[Path]]:
+    """One changing_lane scenario behind perfect tracking and behind LQR, recorded."""
+    tmp = tmp_path_factory.mktemp("recording")
+    suite = gapsim.generate_suite("synth-train", seed=0, per_type=1)
+    suite.subset([suite.scenario_types.index("changing_lane")]).save(tmp / "one.bin")
+    replays = []
+    for tracker in ("perfect", "lqr"):
+        out = tmp / tracker
+        done = subprocess.run(
+            [
+                *(distributed.gapsim_binary(), "simulate", "--suite", str(tmp / "one.bin")),
+                *("--tracker", tracker, "--out", str(out), "--record", str(out / "record")),
+            ],
+            capture_output=True,
+            text=True,
+        )
+        assert done.returncode == 0, done.stderr
+        (replay,) = sorted((out / "record").glob("*.json"))
+        replays.append(replay)
+    return tmp, replays
+
+
+def read_back(path: Path):
+    with rr.server.Server(datasets={"runs": [str(path)]}) as server:
+        dataset = server.client().get_dataset("runs")
+        columns = [c.name for c in dataset.schema().component_columns()]
+        frame = dataset.reader(index="sim_time").to_pandas()
+    return columns, frame.sort_values("sim_time").reset_index(drop=True)
+
+
+def test_two_trackers_side_by_side_read_back(runs):
+    tmp, replays = runs
+    rrd = gapsim.record(replays, tmp / "both.rrd")
+    columns, frame = read_back(rrd)
+    perfect, lqr = (json.loads(p.read_text()) for p in replays)
+    for entity in (
+        "/map/lanes:LineStrips2D:strips",
+        "/map/boundaries:LineStrips2D:strips",
+        "/map/drivable:LineStrips2D:strips",
+        "/expert/path:LineStrips2D:strips",
+        "/expert/box:LineStrips2D:strips",
+        "/runs/perfect/ego/box:LineStrips2D:strips",
+        "/runs/lqr/ego/box:LineStrips2D:strips",
+        "/runs/lqr/plan:LineStrips2D:strips",
+        "/runs/lqr/agents/vehicle:LineStrips2D:strips",
+        "/runs/lqr/ego/speed:Scalars:scalars",
+        "/runs/lqr/tracking_error:Scalars:scalars",
+        "/runs/lqr/metrics/ego_progress_along_expert_route:Scalars:scalars",
+    ):
+        assert entity in columns, entity
+    # one row per iteration, 0.1 s apart
+    frames = len(lqr["ego"]["x"])
+    assert frames == 151
+    assert len(frame) == frames
+    assert [t.total_seconds() for t in frame["sim_time"][:3]] == pytest.approx([0.0, 0.1, 0.2])
+    # logged values are the runs' own
+    for k in (0, 37, 150):
+        assert frame["/runs/lqr/ego/speed:Scalars:scalars"][k][0] == lqr["ego_speed"][k]
+        assert frame["/runs/perfect/ego/speed:Scalars:scalars"][k][0] == perfect["ego_speed"][k]
+        (strip,) = frame["/runs/lqr/ego/box:LineStrips2D:strips"][k]
+        e = lqr["ego"]
+        expected = box_corners(e["x"][k], e["y"][k], e["heading"][k], *lqr["ego_size"])
+        assert [c for p in strip for c in p] == pytest.approx([c for p in expected for c in p], abs=1e-4)
+    progress = next(m for m in lqr["metrics"] if m["name"] == "ego_progress_along_expert_route")
+    column = frame["/runs/lqr/metrics/ego_progress_along_expert_route:Scalars:scalars"]
+    assert column[60][0] == pytest.approx(progress["series"][60], rel=1e-12)
+    # the plan of iteration 10, every 0.5 s of it
+    (plan,) = frame["/runs/lqr/plan:LineStrips2D:strips"][10]
+    assert [c for p in plan for c in p] == pytest.approx([c for p in lqr["plans"][10] for c in p], abs=1e-6)
+    assert not math.isclose(perfect["score"], 0.0)
+
+
+def test_the_command_line_writes_one_recording_per_replay(runs, tmp_path):
+    _, replays = runs
+    assert recording_main(["--dir", str(replays[1].parent), "--out", str(tmp_path / "rrd")]) == 0
+    (rrd,) = sorted((tmp_path / "rrd").glob("*.rrd"))
+    assert rrd.stem == replays[1].stem
+    columns, frame = read_back(rrd)
+    assert "/runs/lqr/ego/box:LineStrips2D:strips" in columns and len(frame) == 151
+
+
+def test_bad_replays_are_named(runs, tmp_path):
+    _, replays = runs
+    bad = tmp_path / "not-a-replay.json"
+    bad.write_text('{"format": "gapsim-simulate-shard/1"}')
+    with pytest.raises(ValueError, match="not-a-replay.json: format 'gapsim-simulate-shard/1'"):
+        gapsim.record([bad], tmp_path / "x.rrd")
+    other = json.loads(replays[0].read_text())
+    other["scenario"] = "another"
+    with pytest.raises(ValueError, match="one scenario per recording"):
+        gapsim.record([replays[0], other], tmp_path / "x.rrd")
+    with pytest.raises(ValueError, match="2 labels for 1 replays"):
+        gapsim.record([replays[0]], tmp_path / "x.rrd", labels=["a", "b"])
