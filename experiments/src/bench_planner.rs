@@ -9,8 +9,9 @@ use gapsim_env::sim::{Episode, SimMode};
 use gapsim_env::trajectory::Trajectory;
 use gapsim_planner::checkpoint::WeightsFile;
 use gapsim_planner::config::PlanTfConfig;
-use gapsim_planner::features::{FeatureBuilder, FeatureConfig};
+use gapsim_planner::features::{collate, FeatureBuilder, FeatureConfig};
 use gapsim_planner::neural::{NeuralPlanner, PlanNetwork};
+use gapsim_planner::plan::poses_to_trajectory;
 use gapsim_planner::plantf::{PlanTfNetwork, MAX_BATCH};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -117,6 +118,7 @@ pub fn bench_planner(
     }
     let (b_mean, _, _) = stats(batch_ms);
     let throughput = batch as f64 / (b_mean * 1e-3);
+    let profile = stage_profile(&chosen, &net()?, &features, steps)?;
     let threads = tch::get_num_threads();
     if json {
         println!(
@@ -129,6 +131,7 @@ pub fn bench_planner(
                 "single": {"scenario": s.name, "agents": tokens.0, "polygons": tokens.1,
                            "mean_ms": mean, "p50_ms": p50, "p95_ms": p95, "features_ms": f_mean},
                 "batched": {"scenarios": batch, "step_ms": b_mean, "scenario_steps_per_s": throughput},
+                "stages_ms_per_scenario": profile.iter().map(|(n, ms)| serde_json::json!({"stage": n, "ms": ms})).collect::<Vec<_>>(),
             })
         );
     } else {
@@ -144,6 +147,100 @@ pub fn bench_planner(
             "  {batch} scenarios batched: {b_mean:.1} ms per step = {throughput:.0} scenario-steps/s ({:.2} ms per scenario)",
             b_mean / batch as f64
         );
+        let total: f64 = profile.iter().map(|(_, ms)| ms).sum();
+        println!("  by stage, batched (ms per scenario-step, share of {total:.2} ms):");
+        for (name, ms) in &profile {
+            println!("    {name:<28} {ms:>7.3}  {:>5.1} %", 100.0 * ms / total);
+        }
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Where a batched planning step goes: the batch of `scenarios` planned `steps` times
+/// stage by stage (features, collation, each stage of the network, the conversion of
+/// poses to a trajectory), as `NeuralPlanner::plan_batch` runs them; mean milliseconds
+/// per scenario-step of each stage, the first step left out.
+fn stage_profile(
+    scenarios: &[&Scenario],
+    net: &PlanTfNetwork,
+    features: &FeatureConfig,
+    steps: usize,
+) -> Result<Vec<(&'static str, f64)>> {
+    let mut builders = scenarios
+        .iter()
+        .map(|s| FeatureBuilder::new(s, features.clone()))
+        .collect::<Result<Vec<_>, _>>()?;
+    let mut episodes: Vec<Episode> = scenarios
+        .iter()
+        .map(|s| {
+            let mut e = Episode::new();
+            e.reset(s, SimMode::OpenLoop, 0, None, false).map(|_| e)
+        })
+        .collect::<Result<_, _>>()?;
+    let (mut global, mut states) = (Vec::new(), Vec::new());
+    let mut sums: Vec<(&'static str, f64)> = Vec::new();
+    let mut add = |k: usize, i: usize, name: &'static str, seconds: f64| {
+        if k == 0 {
+            return;
+        }
+        if sums.len() <= i {
+            sums.push((name, 0.0));
+        }
+        sums[i].1 += seconds;
+    };
+    for k in 0..steps {
+        for (e, s) in episodes.iter_mut().zip(scenarios) {
+            if e.is_over() {
+                e.reset(s, SimMode::OpenLoop, 0, None, false)?;
+            }
+        }
+        let (inputs, mut outs): (Vec<PlannerInput>, Vec<&mut Trajectory>) = episodes
+            .iter_mut()
+            .zip(scenarios)
+            .map(|(e, s)| e.planner_io(s))
+            .unzip();
+        let t = Instant::now();
+        let scenes: Vec<_> = builders
+            .iter_mut()
+            .zip(&inputs)
+            .map(|(b, input)| b.build(input))
+            .collect();
+        add(k, 0, "features", t.elapsed().as_secs_f64());
+        let t = Instant::now();
+        let batch = collate(&scenes.iter().collect::<Vec<_>>());
+        add(k, 1, "collate", t.elapsed().as_secs_f64());
+        let (out, stages) = tch::no_grad(|| net.model().forward_timed(&batch))?;
+        for (j, (name, seconds)) in stages.iter().enumerate() {
+            add(k, 2 + j, name, *seconds);
+        }
+        let n = 2 + stages.len();
+        let t = Instant::now();
+        let size = out.output_trajectory.size();
+        let flat: Vec<f32> = Vec::try_from(out.output_trajectory.flatten(0, -1))?;
+        let per_scene = (size[1] * 3) as usize;
+        for ((chunk, input), out) in flat
+            .chunks_exact(per_scene)
+            .zip(&inputs)
+            .zip(outs.iter_mut())
+        {
+            let poses: Vec<[f32; 3]> = chunk.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect();
+            poses_to_trajectory(
+                "plantf",
+                input.ego_history,
+                &poses,
+                &mut global,
+                &mut states,
+                out,
+            )?;
+        }
+        add(k, n, "poses_to_trajectory", t.elapsed().as_secs_f64());
+        drop((inputs, outs));
+        for (e, s) in episodes.iter_mut().zip(scenarios) {
+            let next = s.ego[e.frame() + 1];
+            e.accept_plan(s)?;
+            e.advance(s, next)?;
+        }
+    }
+    let per = 1e3 / ((steps - 1) * scenarios.len()) as f64;
+    Ok(sums.into_iter().map(|(n, s)| (n, s * per)).collect())
 }

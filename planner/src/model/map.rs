@@ -64,7 +64,20 @@ impl PointsEncoder {
     }
 
     /// x (N, P, C), mask (N, P) bool -> (N, out_dim). A polygon without valid points gives 0.
+    /// Training runs planTF's dense formulation; inference the same function on the valid
+    /// points alone ([`PointsEncoder::forward_valid`]), which is what planning costs.
     pub fn forward_t(&self, x: &Tensor, mask: &Tensor, train: bool) -> Tensor {
+        if train {
+            self.forward_dense(x, mask, true)
+        } else {
+            self.forward_valid(x, mask)
+        }
+    }
+
+    /// planTF's formulation: the valid points' features scattered into a zero-filled
+    /// (N, P, 256) tensor, its max over the points concatenated to every point (N, P, 512),
+    /// the valid rows gathered again for `second_mlp`, scattered and max-pooled.
+    fn forward_dense(&self, x: &Tensor, mask: &Tensor, train: bool) -> Tensor {
         let size = x.size();
         let (n, pts, c) = (size[0], size[1], size[2]);
         let (valid, idx) = gather_rows(&x.reshape([n * pts, c]), &mask.reshape([-1]));
@@ -85,6 +98,47 @@ impl PointsEncoder {
             .reshape([n, pts, self.out_dim])
             .max_dim(1, false)
             .0
+    }
+
+    /// The same function in evaluation mode without the dense (N, P, ...) tensors: the
+    /// max-pools reduce the valid rows per polygon (`index_reduce`, amax), clamped at 0
+    /// where a polygon has invalid points (the dense max sees their zeros); the pooled
+    /// half of `second_mlp`'s first layer is applied once per polygon
+    /// (`W [h, p] = W_h h + W_p p`) instead of to a concatenation at every point.
+    pub fn forward_valid(&self, x: &Tensor, mask: &Tensor) -> Tensor {
+        let size = x.size();
+        let (n, pts, c) = (size[0], size[1], size[2]);
+        let (valid, idx) = gather_rows(&x.reshape([n * pts, c]), &mask.reshape([-1]));
+        let options = (x.kind(), x.device());
+        if valid.size()[0] == 0 {
+            return Tensor::zeros([n, self.out_dim], options);
+        }
+        let polygon = idx.floor_divide_scalar(pts);
+        let partial = mask
+            .sum_dim_intlist(1, false, Kind::Int64)
+            .lt(pts)
+            .unsqueeze(1);
+        let pool = |rows: &Tensor| {
+            let width = rows.size()[1];
+            let max =
+                Tensor::zeros([n, width], options).index_reduce(0, &polygon, rows, "amax", false);
+            max.clamp_min(0.0).where_self(&partial, &max)
+        };
+        let h = self.first_mlp.forward_t(&valid, false);
+        let hc = h.size()[1];
+        let pooled = pool(&h);
+        let first = &self.second_mlp.l0;
+        let (w_h, w_p) = (first.ws.narrow(1, 0, hc), first.ws.narrow(1, hc, hc));
+        let mut per_polygon = pooled.matmul(&w_p.tr());
+        if let Some(b) = &first.bs {
+            per_polygon += b;
+        }
+        let z = h.matmul(&w_h.tr()) + per_polygon.index_select(0, &polygon);
+        let h2 = self
+            .second_mlp
+            .l3
+            .forward(&self.second_mlp.bn1.forward_t(&z, false).relu());
+        pool(&h2)
     }
 }
 
@@ -172,5 +226,50 @@ impl Params for MapEncoder {
         self.on_route_emb.params(out);
         self.traffic_light_emb.params(out);
         self.unknown_speed_emb.params(out);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tch::{nn::VarStore, Device};
+
+    /// Inference on the valid points alone equals planTF's dense formulation, for full
+    /// polygons, polygons with some invalid points (whose zeros the dense max sees) and
+    /// polygons without a valid point (0), with BatchNorm statistics that are not the
+    /// identity.
+    #[test]
+    fn valid_points_inference_equals_the_dense_formulation() {
+        tch::manual_seed(7);
+        let vs = VarStore::new(Device::Cpu);
+        let enc = PointsEncoder::new(vs.root() / "enc", 6, 32);
+        // running statistics away from (0, 1), as a trained network has them
+        for (name, t) in vs.variables() {
+            if name.ends_with("running_mean") || name.ends_with("running_var") {
+                tch::no_grad(|| {
+                    let _ = t.shallow_clone().uniform_(0.2, 1.5);
+                });
+            }
+        }
+        let (n, pts) = (9, 20);
+        let x = Tensor::randn([n, pts, 6], (Kind::Float, Device::Cpu));
+        let mask = Tensor::rand([n, pts], (Kind::Float, Device::Cpu)).gt(0.3);
+        let _ = mask.get(0).fill_(1); // full
+        let _ = mask.get(1).fill_(0); // empty
+        let _ = mask.get(2).narrow(0, 5, 15).fill_(0); // partial
+        let dense = tch::no_grad(|| enc.forward_dense(&x, &mask, false));
+        let valid = tch::no_grad(|| enc.forward_valid(&x, &mask));
+        assert_eq!(valid.size(), vec![n, 32]);
+        let diff = f64::try_from((&dense - &valid).abs().max()).unwrap();
+        assert!(diff < 1e-5, "max difference {diff}");
+        assert_eq!(
+            f64::try_from(valid.get(1).abs().sum(Kind::Float)).unwrap(),
+            0.0
+        );
+        assert!(f64::try_from(valid.get(2).min()).unwrap() >= 0.0);
+        // and with no valid point at all
+        let none = mask.zeros_like();
+        let zeros = tch::no_grad(|| enc.forward_valid(&x, &none));
+        assert_eq!(f64::try_from(zeros.abs().sum(Kind::Float)).unwrap(), 0.0);
     }
 }

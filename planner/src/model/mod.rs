@@ -133,7 +133,7 @@ impl PlanTf {
 
     /// [`PlanTf::forward_t`] that reports a malformed batch as an error.
     pub fn f_forward_t(&self, batch: &Batch, train: bool) -> Result<ModelOutput, PlannerError> {
-        self.run(batch, train, None)
+        self.run(batch, train, None, None)
     }
 
     /// [`PlanTf::f_forward_t`] that also returns the outputs of sub-modules, named like the
@@ -145,8 +145,23 @@ impl PlanTf {
         train: bool,
     ) -> Result<(ModelOutput, Vec<(String, Tensor)>), PlannerError> {
         let taps = Taps::default();
-        let out = self.run(batch, train, Some(&taps))?;
+        let out = self.run(batch, train, Some(&taps), None)?;
         Ok((out, taps.into_vec()))
+    }
+
+    /// [`PlanTf::f_forward_t`] in evaluation mode, with the wall time of each stage
+    /// [s] in order: `checks` (batch validation), `embedding` (position embedding and
+    /// masks), `agent_encoder`, `map_encoder`, `fusion` (the transformer blocks and the
+    /// norm), `trajectory_decoder`, `agent_predictor`, `selection` (the best mode). On the
+    /// CPU libtorch returns when an operation is done, so the times are the stages' own
+    /// (`gapsim bench planner`).
+    pub fn forward_timed(
+        &self,
+        batch: &Batch,
+    ) -> Result<(ModelOutput, Vec<(&'static str, f64)>), PlannerError> {
+        let clock = StageClock::default();
+        let out = self.run(batch, false, None, Some(&clock))?;
+        Ok((out, clock.stages.into_inner()))
     }
 
     fn run(
@@ -154,9 +169,16 @@ impl PlanTf {
         batch: &Batch,
         train: bool,
         taps: Option<&Taps>,
+        clock: Option<&StageClock>,
     ) -> Result<ModelOutput, PlannerError> {
+        let lap = |stage| {
+            if let Some(c) = clock {
+                c.lap(stage);
+            }
+        };
         batch.check_shapes()?;
         batch.check_categories()?;
+        lap("checks");
         let t = self.cfg.history_steps;
         let size = batch.agent_position.size();
         let (b, a, t_in) = (size[0], size[1], size[2]);
@@ -191,9 +213,12 @@ impl PlanTf {
         // valid token (always the case with a valid ego) are unaffected.
         let nothing_valid = key_padding_mask.all_dim(-1, true);
         let key_padding_mask = key_padding_mask.logical_and(&nothing_valid.logical_not());
+        lap("embedding");
 
         let x_agent = self.agent_encoder.forward_t(batch, train, taps);
+        lap("agent_encoder");
         let x_polygon = self.map_encoder.forward_t(batch, train, taps);
+        lap("map_encoder");
         let mut x = Tensor::cat(&[x_agent, x_polygon], 1) + pos_embed;
         for (i, block) in self.encoder_blocks.iter().enumerate() {
             x = block.forward_t(&x, &key_padding_mask, train);
@@ -201,13 +226,16 @@ impl PlanTf {
         }
         let x = self.norm.forward(&x);
         tap(taps, "norm:out", &x);
+        lap("fusion");
 
         let (trajectory, probability) = self.trajectory_decoder.forward(&x.select(1, 0));
         tap(taps, "trajectory_decoder:out.0", &trajectory);
         tap(taps, "trajectory_decoder:out.1", &probability);
+        lap("trajectory_decoder");
         let prediction = self.agent_predictor.forward(&x.narrow(1, 1, a - 1));
         tap(taps, "agent_predictor:out", &prediction);
         let prediction = prediction.reshape([b, a - 1, f, 2]);
+        lap("agent_predictor");
 
         let best = probability.argmax(-1, false);
         let best_traj = trajectory
@@ -220,6 +248,7 @@ impl PlanTf {
         let heading = best_traj.select(-1, 3).atan2(&best_traj.select(-1, 2));
         let output_trajectory =
             Tensor::cat(&[best_traj.narrow(-1, 0, 2), heading.unsqueeze(-1)], -1);
+        lap("selection");
         Ok(ModelOutput {
             trajectory,
             probability,
@@ -238,5 +267,30 @@ impl Params for PlanTf {
         self.norm.params(out);
         self.trajectory_decoder.params(out);
         self.agent_predictor.params(out);
+    }
+}
+
+/// Wall time between stage boundaries of one forward pass ([`PlanTf::forward_timed`]).
+struct StageClock {
+    last: std::cell::Cell<std::time::Instant>,
+    stages: std::cell::RefCell<Vec<(&'static str, f64)>>,
+}
+
+impl Default for StageClock {
+    fn default() -> Self {
+        Self {
+            last: std::cell::Cell::new(std::time::Instant::now()),
+            stages: std::cell::RefCell::new(Vec::with_capacity(8)),
+        }
+    }
+}
+
+impl StageClock {
+    /// Ends `stage` now.
+    fn lap(&self, stage: &'static str) {
+        let now = std::time::Instant::now();
+        let seconds = (now - self.last.get()).as_secs_f64();
+        self.last.set(now);
+        self.stages.borrow_mut().push((stage, seconds));
     }
 }
