@@ -158,7 +158,7 @@ impl PlanTf {
     pub fn forward_timed(
         &self,
         batch: &Batch,
-    ) -> Result<(ModelOutput, Vec<(&'static str, f64)>), PlannerError> {
+    ) -> Result<(ModelOutput, StageTimes), PlannerError> {
         let clock = StageClock::default();
         let out = self.run(batch, false, None, Some(&clock))?;
         Ok((out, clock.stages.into_inner()))
@@ -270,10 +270,13 @@ impl Params for PlanTf {
     }
 }
 
+/// Each stage's name and wall time [s], in order ([`PlanTf::forward_timed`]).
+pub type StageTimes = Vec<(&'static str, f64)>;
+
 /// Wall time between stage boundaries of one forward pass ([`PlanTf::forward_timed`]).
 struct StageClock {
     last: std::cell::Cell<std::time::Instant>,
-    stages: std::cell::RefCell<Vec<(&'static str, f64)>>,
+    stages: std::cell::RefCell<StageTimes>,
 }
 
 impl Default for StageClock {
