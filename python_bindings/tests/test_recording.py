@@ -109,3 +109,48 @@ def test_bad_replays_are_named(runs, tmp_path):
         gapsim.record([replays[0], other], tmp_path / "x.rrd")
     with pytest.raises(ValueError, match="2 labels for 1 replays"):
         gapsim.record([replays[0]], tmp_path / "x.rrd", labels=["a", "b"])
+
+
+def test_replays_from_the_bindings_are_recorded(tmp_path):
+    suite = gapsim.generate_suite("synth-train", seed=0, per_type=1)
+    one = suite.subset([suite.scenario_types.index("starting_left_turn")])
+    runs = [gapsim.simulate(one, tracker=t, replays=True)[0] for t in ("perfect", "ilqr")]
+    assert [r["replay"]["labels"]["tracker"] for r in runs] == ["perfect", "ilqr"]
+    assert runs[1]["replay"]["score"] == runs[1]["score"]
+    rrd = gapsim.record([r["replay"] for r in runs], tmp_path / "turn.rrd", labels=["perfect", "ilqr"])
+    columns, frame = read_back(rrd)
+    assert "/runs/ilqr/ego/box:LineStrips2D:strips" in columns
+    assert len(frame) == len(runs[0]["replay"]["ego"]["x"])
+    assert "replay" not in gapsim.simulate(one, tracker="lqr")[0]
+    with pytest.raises(ValueError, match="replays=True needs a closed-loop run"):
+        gapsim.simulate(one, mode="open", replays=True)
+
+
+def test_a_gymnasium_env_logs_its_episodes_to_rerun(tmp_path):
+    rec = rr.RecordingStream("gapsim-env-test", recording_id="env")
+    rec.save(str(tmp_path / "env.rrd"))
+    suite = gapsim.generate_suite("synth-train", seed=0, per_type=1).subset([0])
+    env = gapsim.TrackingEnv(suite=suite, render_mode="rerun", rerun_recording=rec, render_size=(64, 64))
+    env.reset(seed=3)
+    rewards = [env.step([0.1, 0.0])[1] for _ in range(5)]
+    env.close()
+    rec.flush()
+    del rec
+    columns, frame = read_env(tmp_path / "env.rrd")
+    for entity in ("/env/view", "/env/reward", "/env/speed", "/env/action/accel"):
+        assert any(c.startswith(entity + ":") for c in columns), entity
+    # the reset and 5 steps
+    assert list(frame["env_step"]) == list(range(6))
+    logged = [v[0] for v in frame["/env/reward:Scalars:scalars"][1:]]
+    assert logged == pytest.approx(rewards, rel=1e-6)
+    assert frame["/env/action/accel:Scalars:scalars"][1][0] == pytest.approx(0.1)
+    with pytest.raises(ValueError, match="render_mode must be None, 'rgb_array' or 'rerun'"):
+        gapsim.TrackingEnv(suite=suite, render_mode="human")
+
+
+def read_env(path: Path):
+    with rr.server.Server(datasets={"env": [str(path)]}) as server:
+        dataset = server.client().get_dataset("env")
+        columns = [c.name for c in dataset.schema().component_columns()]
+        frame = dataset.reader(index="env_step").to_pandas()
+    return columns, frame.sort_values("env_step").reset_index(drop=True)

@@ -155,10 +155,7 @@ impl PlanTf {
     /// norm), `trajectory_decoder`, `agent_predictor`, `selection` (the best mode). On the
     /// CPU libtorch returns when an operation is done, so the times are the stages' own
     /// (`gapsim bench planner`).
-    pub fn forward_timed(
-        &self,
-        batch: &Batch,
-    ) -> Result<(ModelOutput, StageTimes), PlannerError> {
+    pub fn forward_timed(&self, batch: &Batch) -> Result<(ModelOutput, StageTimes), PlannerError> {
         let clock = StageClock::default();
         let out = self.run(batch, false, None, Some(&clock))?;
         Ok((out, clock.stages.into_inner()))

@@ -22,6 +22,8 @@ was imported first. Rust errors arrive as Python exceptions with the Rust messag
 
 from __future__ import annotations
 
+import json
+
 import gymnasium
 
 from gapsim._gapsim import (
@@ -60,6 +62,7 @@ def simulate(
     agents: str = "log",
     mode: str = "closed",
     suite_seed: int = 0,
+    replays: bool = False,
 ) -> list[dict]:
     """Simulates every scenario of ``suite`` (a :class:`Suite`, a suite file, or a suite
     name, see :func:`resolve_suite`) in parallel and scores it.
@@ -70,16 +73,24 @@ def simulate(
 
     Returns one dict per scenario in suite order (``pandas.DataFrame(rows)`` makes a
     table): ``scenario``, ``scenario_type``, the run's names, ``score`` (``None`` if the
-    scenario failed), ``error`` (``None`` if it ran) and every metric by name.
+    scenario failed), ``error`` (``None`` if it ran) and every metric by name. With
+    ``replays=True`` (closed loop) each row also holds ``replay``, the run as a dict
+    (``gapsim-replay/1``, what ``gapsim simulate --record`` writes), for
+    :func:`gapsim.record`.
     """
-    return _simulate(
+    rows = _simulate(
         resolve_suite(suite, seed=suite_seed),
         planner=planner,
         tracker=tracker,
         vehicle_model=vehicle_model,
         agents=agents,
         mode=mode,
+        replays=replays,
     )
+    for row in rows:
+        if "replay" in row:
+            row["replay"] = json.loads(row["replay"])
+    return rows
 
 
 def _register_envs() -> None:

@@ -78,8 +78,10 @@ def simulate(
     vehicle_model: str = "kinematic",
     agents: str = "log",
     mode: str = "closed",
+    replays: bool = False,
 ) -> list[dict[str, Any]]:
-    """One dict per scenario: names, ``score``, ``error`` and each metric by name."""
+    """One dict per scenario: names, ``score``, ``error``, each metric by name, and with
+    ``replays`` the run's replay (JSON)."""
 
 class RawVecEnv:
     """The Rust ``VecEnv``; its outputs are read-only numpy views of its buffers."""

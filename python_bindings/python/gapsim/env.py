@@ -23,8 +23,15 @@ class TrackingEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         vehicle_model: ``kinematic`` or ``dynamic``.
         reactive_agents: IDM agents instead of log replay.
         config: further ``EnvConfig`` fields (observation, reward, termination, ...).
-        render_mode: ``None`` or ``"rgb_array"`` (top-down view, ``render_size``
-            ``(height, width)`` x 3 uint8).
+        render_mode: ``None``, ``"rgb_array"`` (top-down view, ``render_size``
+            ``(height, width)`` x 3 uint8) or ``"rerun"``: every reset and step is logged
+            to a Rerun recording (``rerun_recording``, default: a new one spawning the
+            viewer), so that episodes can be watched during training: the top-down view
+            (JPEG) as ``env/view``, and the scalars ``env/reward``, ``env/speed``,
+            ``env/action/accel`` and ``env/action/steering_rate``, on the timelines
+            ``env_step`` (steps since the env was made) and ``episode`` (its index); needs
+            the ``[viewer]`` extra.
+        rerun_recording: the ``rerun.RecordingStream`` of ``render_mode="rerun"``.
         suite_seed: seed of a suite given by name.
 
     Observations are float32 rows of ``observation_space.shape`` (76 values by default),
@@ -34,7 +41,7 @@ class TrackingEnv(gymnasium.Env[np.ndarray, np.ndarray]):
     next episode (the Rust env's next-step autoreset).
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+    metadata = {"render_modes": ["rgb_array", "rerun"], "render_fps": 10}
 
     def __init__(
         self,
@@ -47,10 +54,23 @@ class TrackingEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         render_size: tuple[int, int] = (400, 400),
         pixels_per_meter: float = 6.0,
         suite_seed: int = 0,
+        rerun_recording: Any = None,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+            raise ValueError(f"render_mode must be None, 'rgb_array' or 'rerun', got {render_mode!r}")
         self.render_mode = render_mode
+        self._rerun = None
+        if render_mode == "rerun":
+            from gapsim.recording import _rerun
+
+            rr = _rerun()
+            self._rerun = rr
+            if rerun_recording is None:
+                rerun_recording = rr.RecordingStream("gapsim-env")
+                rerun_recording.spawn()
+            self._recording = rerun_recording
+            self._steps = 0
+            self._episodes = -1
         self.render_size = (int(render_size[0]), int(render_size[1]))
         self.pixels_per_meter = float(pixels_per_meter)
         self._raw = make_raw_env(
@@ -89,6 +109,9 @@ class TrackingEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         raw.reset(seed=seed)
         if self._buffers is None:
             self._buffers = raw.buffers()
+        if self._rerun is not None:
+            self._episodes += 1
+            self._log(None, None)
         return self._buffers["obs"][0].copy(), {"scenario": raw.scenario_name(0)}
 
     def step(
@@ -108,6 +131,11 @@ class TrackingEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         info: dict[str, Any] = {}
         if finished:
             info["episode"] = finished[0]
+        if self._rerun is not None:
+            self._steps += 1
+            if finished:
+                self._episodes += 1  # the Rust env reset it in this step
+            self._log(float(b["reward"][0]), a)
         return (
             b["obs"][0].copy(),
             float(b["reward"][0]),
@@ -116,10 +144,28 @@ class TrackingEnv(gymnasium.Env[np.ndarray, np.ndarray]):
             info,
         )
 
+    def _log(self, reward: float | None, action: np.ndarray | None) -> None:
+        """Logs the current state (``render_mode="rerun"``)."""
+        rr, rec = self._rerun, self._recording
+        rec.set_time("env_step", sequence=self._steps)
+        rec.set_time("episode", sequence=self._episodes)
+        h, w = self.render_size
+        frame = self.raw.render(0, width=w, height=h, pixels_per_meter=self.pixels_per_meter)
+        rec.log("env/view", rr.Image(frame).compress(jpeg_quality=85))
+        state = self.raw.ego_state(0)
+        rec.log("env/speed", rr.Scalars(float(np.hypot(state["vx"], state["vy"]))))
+        if reward is not None:
+            rec.log("env/reward", rr.Scalars(reward))
+        if action is not None:
+            clipped = np.clip(action, -1.0, 1.0)
+            rec.log("env/action/accel", rr.Scalars(float(clipped[0])))
+            rec.log("env/action/steering_rate", rr.Scalars(float(clipped[1])))
+
     def render(self) -> np.ndarray | None:
         """With ``render_mode="rgb_array"``: the top-down view of the current state
         (``render_size`` x 3 uint8: the simulated ego in red, the logged expert as a grey
-        outline, the plan in blue, the agents); ``None`` otherwise."""
+        outline, the plan in blue, the agents); ``None`` otherwise (with ``"rerun"`` every
+        step is logged as it happens)."""
         if self.render_mode != "rgb_array":
             return None
         if self._buffers is None:
