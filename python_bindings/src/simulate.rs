@@ -21,6 +21,7 @@ type Scored = (Vec<(&'static str, f64)>, f64, Option<String>);
 /// metric by name (nuPlan's CLS metrics, or ADE/FDE/AHE/FHE/miss in open loop); with
 /// `replays` (closed loop only), `replay`: the run as a `gapsim-replay/1` JSON string.
 #[pyfunction]
+#[allow(clippy::too_many_arguments)] // the Python keyword arguments, as `gapsim simulate` takes them
 #[pyo3(signature = (suite, planner = "log-replay", tracker = "lqr", vehicle_model = "kinematic", agents = "log", mode = "closed", replays = false))]
 pub fn simulate<'py>(
     py: Python<'py>,
