@@ -17,6 +17,37 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
+/// Restarts (open loop, from iteration 0) the episodes that reached their scenario's end.
+fn restart_finished(episodes: &mut [Episode], scenarios: &[&Scenario]) -> Result<()> {
+    for (e, s) in episodes.iter_mut().zip(scenarios) {
+        if e.is_over() {
+            e.reset(s, SimMode::OpenLoop, 0, None, false)?;
+        }
+    }
+    Ok(())
+}
+
+/// Accepts each episode's plan and moves it to its logged next state (open loop).
+fn advance(episodes: &mut [Episode], scenarios: &[&Scenario]) -> Result<()> {
+    for (e, s) in episodes.iter_mut().zip(scenarios) {
+        let next = s.ego[e.frame() + 1];
+        e.accept_plan(s)?;
+        e.advance(s, next)?;
+    }
+    Ok(())
+}
+
+/// Fresh open-loop episodes of `scenarios`.
+fn episodes_of(scenarios: &[&Scenario]) -> Result<Vec<Episode>> {
+    Ok(scenarios
+        .iter()
+        .map(|s| {
+            let mut e = Episode::new();
+            e.reset(s, SimMode::OpenLoop, 0, None, false).map(|_| e)
+        })
+        .collect::<Result<_, _>>()?)
+}
+
 /// Percentiles of a sample of durations [ms].
 fn stats(mut ms: Vec<f64>) -> (f64, f64, f64) {
     ms.sort_by(f64::total_cmp);
@@ -85,20 +116,10 @@ pub fn bench_planner(
     // batched: `batch` scenarios planned in one call per step
     let chosen: Vec<&Scenario> = scenarios.iter().take(batch).collect();
     let mut planner = NeuralPlanner::new(net()?, batch.max(MAX_BATCH));
-    let mut episodes: Vec<Episode> = chosen
-        .iter()
-        .map(|s| {
-            let mut e = Episode::new();
-            e.reset(s, SimMode::OpenLoop, 0, None, false).map(|_| e)
-        })
-        .collect::<Result<_, _>>()?;
+    let mut episodes = episodes_of(&chosen)?;
     let mut batch_ms = Vec::new();
     for k in 0..steps {
-        for (e, s) in episodes.iter_mut().zip(&chosen) {
-            if e.is_over() {
-                e.reset(s, SimMode::OpenLoop, 0, None, false)?;
-            }
-        }
+        restart_finished(&mut episodes, &chosen)?;
         let (inputs, mut refs): (Vec<PlannerInput>, Vec<&mut Trajectory>) = episodes
             .iter_mut()
             .zip(&chosen)
@@ -110,11 +131,7 @@ pub fn bench_planner(
             batch_ms.push(t.elapsed().as_secs_f64() * 1e3);
         }
         drop((inputs, refs));
-        for (e, s) in episodes.iter_mut().zip(&chosen) {
-            let next = s.ego[e.frame() + 1];
-            e.accept_plan(s)?;
-            e.advance(s, next)?;
-        }
+        advance(&mut episodes, &chosen)?;
     }
     let (b_mean, _, _) = stats(batch_ms);
     let throughput = batch as f64 / (b_mean * 1e-3);
@@ -170,13 +187,7 @@ fn stage_profile(
         .iter()
         .map(|s| FeatureBuilder::new(s, features.clone()))
         .collect::<Result<Vec<_>, _>>()?;
-    let mut episodes: Vec<Episode> = scenarios
-        .iter()
-        .map(|s| {
-            let mut e = Episode::new();
-            e.reset(s, SimMode::OpenLoop, 0, None, false).map(|_| e)
-        })
-        .collect::<Result<_, _>>()?;
+    let mut episodes = episodes_of(scenarios)?;
     let (mut global, mut states) = (Vec::new(), Vec::new());
     let mut sums: Vec<(&'static str, f64)> = Vec::new();
     let mut add = |k: usize, i: usize, name: &'static str, seconds: f64| {
@@ -189,11 +200,7 @@ fn stage_profile(
         sums[i].1 += seconds;
     };
     for k in 0..steps {
-        for (e, s) in episodes.iter_mut().zip(scenarios) {
-            if e.is_over() {
-                e.reset(s, SimMode::OpenLoop, 0, None, false)?;
-            }
-        }
+        restart_finished(&mut episodes, scenarios)?;
         let (inputs, mut outs): (Vec<PlannerInput>, Vec<&mut Trajectory>) = episodes
             .iter_mut()
             .zip(scenarios)
@@ -235,11 +242,7 @@ fn stage_profile(
         }
         add(k, n, "poses_to_trajectory", t.elapsed().as_secs_f64());
         drop((inputs, outs));
-        for (e, s) in episodes.iter_mut().zip(scenarios) {
-            let next = s.ego[e.frame() + 1];
-            e.accept_plan(s)?;
-            e.advance(s, next)?;
-        }
+        advance(&mut episodes, scenarios)?;
     }
     let per = 1e3 / ((steps - 1) * scenarios.len()) as f64;
     Ok(sums.into_iter().map(|(n, s)| (n, s * per)).collect())

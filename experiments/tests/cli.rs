@@ -511,13 +511,18 @@ fn bad_render_options_and_scenario_values_are_named() {
 
 /// `train-adapter` on one scenario with a tiny network: 6 updates of 4 envs x 64 steps.
 fn train(d: &Path, scenario: &Path, out: &str, extra: &[&str]) -> std::process::Output {
+    train_command(d, scenario, out, extra).output().unwrap()
+}
+
+/// The command of [`train`], to run as the caller wants.
+fn train_command(d: &Path, scenario: &Path, out: &str, extra: &[&str]) -> Command {
     let ppo = write(
         d,
         "ppo.json",
         r#"{"num_steps": 64, "num_minibatches": 2, "update_epochs": 2, "hidden": [16, 16]}"#,
     );
-    gapsim()
-        .arg("train-adapter")
+    let mut c = gapsim();
+    c.arg("train-adapter")
         .arg("--suite")
         .arg(scenario)
         .args([
@@ -532,9 +537,8 @@ fn train(d: &Path, scenario: &Path, out: &str, extra: &[&str]) -> std::process::
         .arg(&ppo)
         .arg("--out")
         .arg(d.join(out))
-        .args(extra)
-        .output()
-        .unwrap()
+        .args(extra);
+    c
 }
 
 /// Runs `gapsim imitation-gap --suites SCENARIO ARGS --out OUT`, checks that it succeeded
@@ -1339,24 +1343,8 @@ fn train_adapter_with_external_rollouts_and_an_adapter_worker() {
     assert_eq!(replies[1]["env_steps"], 4 * 64);
 
     // the learner resumes, updates from the part, asks for update 1 and stops
-    let mut learner = gapsim();
+    let mut learner = train_command(&d, &scenario, "ext", &["--external-rollouts", "--resume"]);
     learner
-        .arg("train-adapter")
-        .arg("--suite")
-        .arg(&scenario)
-        .args([
-            "--steps",
-            "1536",
-            "--num-envs",
-            "4",
-            "--checkpoint-every",
-            "4",
-        ])
-        .arg("--ppo")
-        .arg(d.join("ppo.json"))
-        .arg("--out")
-        .arg(d.join("ext"))
-        .args(["--external-rollouts", "--resume"])
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped());

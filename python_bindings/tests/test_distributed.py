@@ -87,8 +87,8 @@ def test_checkpoint_files_reach_the_workers(cluster, suite_file, tmp_path):
     same_files(tmp_path / "local", tmp_path / "ray")
 
 
-def shard_processes(tag: str) -> list[int]:
-    """PIDs of running ``gapsim simulate`` processes of shard ``tag`` (e.g. "0/2")."""
+def processes(matches) -> list[int]:
+    """PIDs of the running processes whose argv (a list of bytes) ``matches``."""
     pids = []
     for proc in Path("/proc").iterdir():
         if not proc.name.isdigit():
@@ -97,9 +97,14 @@ def shard_processes(tag: str) -> list[int]:
             argv = (proc / "cmdline").read_bytes().split(b"\0")
         except OSError:
             continue
-        if b"simulate" in argv and b"--shard" in argv and tag.encode() in argv:
+        if matches(argv):
             pids.append(int(proc.name))
     return pids
+
+
+def shard_processes(tag: str) -> list[int]:
+    """PIDs of running ``gapsim simulate`` processes of shard ``tag`` (e.g. "0/2")."""
+    return processes(lambda argv: b"simulate" in argv and b"--shard" in argv and tag.encode() in argv)
 
 
 def parent_of(pid: int) -> int:
@@ -214,17 +219,10 @@ def same_training(a: Path, b: Path) -> None:
 
 
 def adapter_processes(worker: int) -> list[int]:
-    pids = []
-    for proc in Path("/proc").iterdir():
-        if not proc.name.isdigit():
-            continue
-        try:
-            argv = (proc / "cmdline").read_bytes().split(b"\0")
-        except OSError:
-            continue
-        if b"adapter-worker" in argv and argv[argv.index(b"--worker") + 1] == str(worker).encode():
-            pids.append(int(proc.name))
-    return pids
+    """PIDs of running ``gapsim adapter-worker --worker WORKER`` processes."""
+    return processes(
+        lambda argv: b"adapter-worker" in argv and argv[argv.index(b"--worker") + 1] == str(worker).encode()
+    )
 
 
 def test_training_with_one_worker_equals_train_adapter(cluster, suite_file, tmp_path):

@@ -38,12 +38,14 @@ def runs(tmp_path_factory) -> tuple[Path, list[Path]]:
     return tmp, replays
 
 
-def read_back(path: Path):
+def read_back(path: Path, index: str = "sim_time"):
+    """The recording's component column names and its rows on ``index``, in order, through
+    Rerun's dataframe API."""
     with rr.server.Server(datasets={"runs": [str(path)]}) as server:
         dataset = server.client().get_dataset("runs")
         columns = [c.name for c in dataset.schema().component_columns()]
-        frame = dataset.reader(index="sim_time").to_pandas()
-    return columns, frame.sort_values("sim_time").reset_index(drop=True)
+        frame = dataset.reader(index=index).to_pandas()
+    return columns, frame.sort_values(index).reset_index(drop=True)
 
 
 def test_two_trackers_side_by_side_read_back(runs):
@@ -136,7 +138,7 @@ def test_a_gymnasium_env_logs_its_episodes_to_rerun(tmp_path):
     env.close()
     rec.flush()
     del rec
-    columns, frame = read_env(tmp_path / "env.rrd")
+    columns, frame = read_back(tmp_path / "env.rrd", index="env_step")
     for entity in ("/env/view", "/env/reward", "/env/speed", "/env/action/accel"):
         assert any(c.startswith(entity + ":") for c in columns), entity
     # the reset and 5 steps
@@ -147,10 +149,3 @@ def test_a_gymnasium_env_logs_its_episodes_to_rerun(tmp_path):
     with pytest.raises(ValueError, match="render_mode must be None, 'rgb_array' or 'rerun'"):
         gapsim.TrackingEnv(suite=suite, render_mode="human")
 
-
-def read_env(path: Path):
-    with rr.server.Server(datasets={"env": [str(path)]}) as server:
-        dataset = server.client().get_dataset("env")
-        columns = [c.name for c in dataset.schema().component_columns()]
-        frame = dataset.reader(index="env_step").to_pandas()
-    return columns, frame.sort_values("env_step").reset_index(drop=True)

@@ -534,27 +534,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     tr.add_argument("--max-restarts", type=int, default=3)
     a = parser.parse_args(argv)
     if a.command == "train-adapter":
-        last = train_adapter(
-            a.suite,
-            a.out,
-            workers=a.workers,
-            num_envs=a.num_envs,
-            planner=a.planner,
-            replan_interval=a.replan_interval,
-            vehicle_model=a.vehicle_model,
-            agents=a.agents,
-            preset=a.preset,
-            steps=a.steps,
-            seed=a.seed,
-            ppo=a.ppo,
-            env=a.env,
-            init_from=a.init_from,
-            checkpoint_every=a.checkpoint_every,
-            resume=a.resume,
-            stop_after=a.stop_after,
-            address=a.address,
-            max_restarts=a.max_restarts,
-        )
+        # the options are named as train_adapter's parameters
+        last = train_adapter(**{k: v for k, v in vars(a).items() if k != "command"})
         print(
             f"update {last['update']}: {last['global_step']} env steps, "
             f"{last['env_steps_per_s']:.0f} env steps/s over this run; wrote {a.out}"
