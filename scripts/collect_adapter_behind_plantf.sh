@@ -49,4 +49,9 @@ add $E/hard-s2-ilqr-rcls "$P" - ilqr
 add $E/dyn-s2-lqr "$P-dynamic" - lqr
 add $E/dyn-s2-ilqr "$P-dynamic" - ilqr
 add $E/dyn-s2-paper-s1 "$P-dynamic" 1 rl:paper
+for s in 1 2 3; do add $E/dyn-s2-rexpert-dyn-s$s "$P-dynamic" $s rl:rexpert-dyn; done
+# the dynamic bicycle on synth-test14-hard
+add $E/dyn-hard-s2-lqr "$P-dynamic" - lqr
+add $E/dyn-hard-s2-ilqr "$P-dynamic" - ilqr
+for s in 1 2 3; do add $E/dyn-hard-s2-rexpert-dyn-s$s "$P-dynamic" $s rl:rexpert-dyn; done
 python3 scripts/collect_closed_loop.py docs/results/adapter_behind_plantf.csv "${specs[@]}"
