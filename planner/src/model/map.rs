@@ -101,7 +101,8 @@ impl PointsEncoder {
     }
 
     /// The same function in evaluation mode without the dense (N, P, ...) tensors: the
-    /// max-pools reduce the valid rows per polygon (`index_reduce`, amax), clamped at 0
+    /// max-pools reduce the valid rows per polygon (`scatter_reduce`, amax: `index_reduce`
+    /// does the same but prints libtorch's "beta" warning), clamped at 0
     /// where a polygon has invalid points (the dense max sees their zeros); the pooled
     /// half of `second_mlp`'s first layer is applied once per polygon
     /// (`W [h, p] = W_h h + W_p p`) instead of to a concatenation at every point.
@@ -120,8 +121,9 @@ impl PointsEncoder {
             .unsqueeze(1);
         let pool = |rows: &Tensor| {
             let width = rows.size()[1];
-            let max =
-                Tensor::zeros([n, width], options).index_reduce(0, &polygon, rows, "amax", false);
+            let index = polygon.unsqueeze(1).expand([-1, width], false);
+            let max = Tensor::zeros([n, width], options)
+                .internal_scatter_reduce(0, &index, rows, "amax", false);
             max.clamp_min(0.0).where_self(&partial, &max)
         };
         let h = self.first_mlp.forward_t(&valid, false);
