@@ -8,6 +8,7 @@ import subprocess
 from pathlib import Path
 
 import gapsim
+import numpy as np
 import pytest
 import rerun as rr
 from gapsim import distributed
@@ -148,4 +149,45 @@ def test_a_gymnasium_env_logs_its_episodes_to_rerun(tmp_path):
     assert frame["/env/action/accel:Scalars:scalars"][1][0] == pytest.approx(0.1)
     with pytest.raises(ValueError, match="render_mode must be None, 'rgb_array' or 'rerun'"):
         gapsim.TrackingEnv(suite=suite, render_mode="human")
+    with pytest.raises(ValueError, match="rerun_recording needs render_mode='rerun'"):
+        gapsim.TrackingEnv(suite=suite, rerun_recording=object())
 
+
+
+def test_a_vector_env_logs_the_chosen_envs_to_rerun(tmp_path):
+    rec = rr.RecordingStream("gapsim-vector-env-test", recording_id="vector-env")
+    rec.save(str(tmp_path / "venv.rrd"))
+    suite = gapsim.generate_suite("synth-train", seed=0, per_type=1).subset([0, 1, 2])
+    env = gapsim.TrackingVectorEnv(
+        num_envs=3, suite=suite, render_mode="rerun", rerun_recording=rec, rerun_envs=[0, 2],
+        render_size=(48, 48),
+    )
+    env.reset(seed=2)
+    rng = np.random.default_rng(0)
+    rewards, dones = [], []
+    for _ in range(60):  # large random actions: every env leaves its path within 60 steps
+        _, reward, terminated, truncated, _ = env.step(rng.uniform(-0.8, 0.8, (3, 2)).astype(np.float32))
+        rewards.append(reward.copy())
+        dones.append(terminated | truncated)
+    env.close()
+    rec.flush()
+    del rec
+    columns, _ = read_back(tmp_path / "venv.rrd", index="env_step")
+    assert not any(c.startswith("/env/1/") for c in columns)
+    with rr.server.Server(datasets={"runs": [str(tmp_path / "venv.rrd")]}) as server:
+        dataset = server.client().get_dataset("runs")
+        for i in (0, 2):
+            frame = dataset.filter_contents([f"/env/{i}/**"]).reader(index="env_step").to_pandas()
+            frame = frame.sort_values("env_step").reset_index(drop=True)
+            assert list(frame["env_step"]) == list(range(61))
+            logged = [v[0] for v in frame[f"/env/{i}/reward:Scalars:scalars"][1:]]
+            assert logged == pytest.approx([r[i] for r in rewards], rel=1e-6)
+            # next-step autoreset: the episode index goes up at the step after the end
+            first_end = next(k for k, d in enumerate(dones) if d[i]) + 1  # its env_step
+            episode = list(frame["episode"])
+            assert episode[: first_end + 1] == [0] * (first_end + 1)
+            assert episode[first_end + 1] == 1
+    with pytest.raises(ValueError, match=r"rerun_envs: 3 is not an env index in \[0, 3\)"):
+        gapsim.TrackingVectorEnv(num_envs=3, suite=suite, render_mode="rerun", rerun_envs=[3])
+    with pytest.raises(ValueError, match="rerun_envs and rerun_recording need render_mode='rerun'"):
+        gapsim.TrackingVectorEnv(num_envs=3, suite=suite, rerun_envs=[0])

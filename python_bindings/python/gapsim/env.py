@@ -59,23 +59,20 @@ class TrackingEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None, 'rgb_array' or 'rerun', got {render_mode!r}")
         self.render_mode = render_mode
-        self._rerun = None
-        if render_mode == "rerun":
-            from gapsim.recording import _rerun
-
-            rr = _rerun()
-            self._rerun = rr
-            if rerun_recording is None:
-                rerun_recording = rr.RecordingStream("gapsim-env")
-                rerun_recording.spawn()
-            self._recording = rerun_recording
-            self._steps = 0
-            self._episodes = -1
         self.render_size = (int(render_size[0]), int(render_size[1]))
         self.pixels_per_meter = float(pixels_per_meter)
         self._raw = make_raw_env(
             1, suite, planner, vehicle_model, reactive_agents, config, suite_seed
         )
+        self._rerun = None
+        if render_mode != "rerun" and rerun_recording is not None:
+            raise ValueError("rerun_recording needs render_mode='rerun'")
+        if render_mode == "rerun":
+            from gapsim.recording import EnvLogger
+
+            self._rerun = EnvLogger(
+                self._raw, {0: "env"}, rerun_recording, self.render_size, self.pixels_per_meter
+            )
         d = self._raw.observation_size
         self.observation_space = spaces.Box(-OBSERVATION_BOUND, OBSERVATION_BOUND, shape=(d,), dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
@@ -110,8 +107,7 @@ class TrackingEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         if self._buffers is None:
             self._buffers = raw.buffers()
         if self._rerun is not None:
-            self._episodes += 1
-            self._log(None, None)
+            self._rerun.reset()
         return self._buffers["obs"][0].copy(), {"scenario": raw.scenario_name(0)}
 
     def step(
@@ -132,10 +128,7 @@ class TrackingEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         if finished:
             info["episode"] = finished[0]
         if self._rerun is not None:
-            self._steps += 1
-            if finished:
-                self._episodes += 1  # the Rust env reset it in this step
-            self._log(float(b["reward"][0]), a)
+            self._rerun.step(b["reward"], self._action, b["terminated"] | b["truncated"])
         return (
             b["obs"][0].copy(),
             float(b["reward"][0]),
@@ -143,23 +136,6 @@ class TrackingEnv(gymnasium.Env[np.ndarray, np.ndarray]):
             bool(b["truncated"][0]),
             info,
         )
-
-    def _log(self, reward: float | None, action: np.ndarray | None) -> None:
-        """Logs the current state (``render_mode="rerun"``)."""
-        rr, rec = self._rerun, self._recording
-        rec.set_time("env_step", sequence=self._steps)
-        rec.set_time("episode", sequence=self._episodes)
-        h, w = self.render_size
-        frame = self.raw.render(0, width=w, height=h, pixels_per_meter=self.pixels_per_meter)
-        rec.log("env/view", rr.Image(frame).compress(jpeg_quality=85))
-        state = self.raw.ego_state(0)
-        rec.log("env/speed", rr.Scalars(float(np.hypot(state["vx"], state["vy"]))))
-        if reward is not None:
-            rec.log("env/reward", rr.Scalars(reward))
-        if action is not None:
-            clipped = np.clip(action, -1.0, 1.0)
-            rec.log("env/action/accel", rr.Scalars(float(clipped[0])))
-            rec.log("env/action/steering_rate", rr.Scalars(float(clipped[1])))
 
     def render(self) -> np.ndarray | None:
         """With ``render_mode="rgb_array"``: the top-down view of the current state

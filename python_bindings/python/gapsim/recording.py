@@ -61,6 +61,79 @@ def _rerun() -> Any:
     return rerun
 
 
+class EnvLogger:
+    """Logs gymnasium env steps to a Rerun recording (``render_mode="rerun"`` of
+    :class:`gapsim.TrackingEnv` and :class:`gapsim.TrackingVectorEnv`): for each logged env
+    ``i`` of the raw env, under ``entities[i]``, the top-down view (JPEG) as ``VIEW/view``
+    and the scalars ``VIEW/reward``, ``VIEW/speed``, ``VIEW/action/accel`` and
+    ``VIEW/action/steering_rate``, on the timelines ``env_step`` (steps since the env was
+    made) and ``episode`` (that env's episode index).
+
+    ``recording``: a ``rerun.RecordingStream``, or ``None`` for a new one that spawns the
+    viewer.
+    """
+
+    def __init__(
+        self,
+        raw: Any,
+        entities: dict[int, str],
+        recording: Any,
+        render_size: tuple[int, int],
+        pixels_per_meter: float,
+    ) -> None:
+        self._rr = _rerun()
+        if recording is None:
+            recording = self._rr.RecordingStream("gapsim-env")
+            recording.spawn()
+        self.recording = recording
+        self._raw = raw
+        self._entities = dict(entities)
+        self._size = render_size
+        self._ppm = pixels_per_meter
+        self._same_step = raw.autoreset_mode == "SameStep"
+        self._step = 0
+        self._episodes = {i: -1 for i in self._entities}
+        self._ended = {i: False for i in self._entities}
+
+    def reset(self, envs: Any = None) -> None:
+        """Logs the first state of a new episode of each env of the boolean mask
+        ``envs`` (all when ``None``)."""
+        for i in self._entities:
+            if envs is None or envs[i]:
+                self._episodes[i] += 1
+                self._ended[i] = False
+                self._log(i, None, None)
+
+    def step(self, rewards: Any, actions: Any, dones: Any) -> None:
+        """Logs the state after a step: ``rewards``, ``actions`` and ``dones`` (terminated
+        or truncated) per env. A new episode's first state is counted in the episode it
+        begins: with next-step autoreset the step after the end, with same-step autoreset
+        the ending step itself."""
+        self._step += 1
+        for i in self._entities:
+            done = bool(dones[i])
+            if done if self._same_step else self._ended[i]:
+                self._episodes[i] += 1
+            self._ended[i] = done
+            self._log(i, float(rewards[i]), actions[i])
+
+    def _log(self, i: int, reward: float | None, action: Any) -> None:
+        rr, rec, entity = self._rr, self.recording, self._entities[i]
+        rec.set_time("env_step", sequence=self._step)
+        rec.set_time("episode", sequence=self._episodes[i])
+        h, w = self._size
+        frame = self._raw.render(i, width=w, height=h, pixels_per_meter=self._ppm)
+        rec.log(f"{entity}/view", rr.Image(frame).compress(jpeg_quality=85))
+        state = self._raw.ego_state(i)
+        rec.log(f"{entity}/speed", rr.Scalars(float(math.hypot(state["vx"], state["vy"]))))
+        if reward is not None:
+            rec.log(f"{entity}/reward", rr.Scalars(reward))
+        if action is not None:
+            accel, steering_rate = (min(max(float(v), -1.0), 1.0) for v in action)
+            rec.log(f"{entity}/action/accel", rr.Scalars(accel))
+            rec.log(f"{entity}/action/steering_rate", rr.Scalars(steering_rate))
+
+
 def box_corners(x: float, y: float, heading: float, length: float, width: float) -> list[list[float]]:
     """The closed outline (5 points) of a box centred at (x, y) with that heading."""
     c, s = math.cos(heading), math.sin(heading)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -27,6 +28,15 @@ class TrackingVectorEnv(VectorEnv):
         episode_statistics: add ``infos["episode"]`` / ``infos["_episode"]`` as
             gymnasium's ``RecordEpisodeStatistics`` does (do not wrap it in that wrapper
             as well).
+        render_mode: ``None``, ``"rgb_array"`` or ``"rerun"``: every reset and step of
+            the envs ``rerun_envs`` (default: all) is logged to the Rerun recording
+            ``rerun_recording`` (default: a new one spawning the viewer), env ``i`` under
+            ``env/i`` (``env/i/view``, ``env/i/reward``, ``env/i/speed``,
+            ``env/i/action/accel``, ``env/i/action/steering_rate``) on the timelines
+            ``env_step`` and ``episode`` (env ``i``'s episode index), as
+            :class:`gapsim.TrackingEnv` logs its one env. Rendering costs about as much
+            as a step: log a few envs of a large batch.
+        rerun_envs: the env indices that ``render_mode="rerun"`` logs.
 
     Autoreset is ``AutoresetMode.NEXT_STEP`` (``metadata["autoreset_mode"]``; the Rust
     env's default): the step after an episode ended ignores that env's action and returns
@@ -40,7 +50,7 @@ class TrackingVectorEnv(VectorEnv):
 
     metadata = {
         "autoreset_mode": AutoresetMode.NEXT_STEP,
-        "render_modes": ["rgb_array"],
+        "render_modes": ["rgb_array", "rerun"],
         "render_fps": 10,
     }
 
@@ -58,9 +68,11 @@ class TrackingVectorEnv(VectorEnv):
         suite_seed: int = 0,
         copy: bool = True,
         episode_statistics: bool = True,
+        rerun_recording: Any = None,
+        rerun_envs: Sequence[int] | None = None,
     ) -> None:
-        if render_mode is not None and render_mode != "rgb_array":
-            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        if render_mode is not None and render_mode not in type(self).metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None, 'rgb_array' or 'rerun', got {render_mode!r}")
         self._raw = make_raw_env(
             num_envs, suite, planner, vehicle_model, reactive_agents, config, suite_seed
         )
@@ -82,6 +94,23 @@ class TrackingVectorEnv(VectorEnv):
         self._buffers: dict[str, np.ndarray] | None = None
         self._start_times = np.zeros(num_envs)
         self._prev_dones = np.zeros(num_envs, dtype=bool)
+        self._rerun = None
+        if render_mode == "rerun":
+            from gapsim.recording import EnvLogger
+
+            envs = range(num_envs) if rerun_envs is None else list(rerun_envs)
+            for i in envs:
+                if isinstance(i, bool) or not isinstance(i, (int, np.integer)) or not 0 <= i < num_envs:
+                    raise ValueError(f"rerun_envs: {i!r} is not an env index in [0, {num_envs})")
+            self._rerun = EnvLogger(
+                self._raw,
+                {int(i): f"env/{int(i)}" for i in envs},
+                rerun_recording,
+                self.render_size,
+                self.pixels_per_meter,
+            )
+        elif rerun_envs is not None or rerun_recording is not None:
+            raise ValueError("rerun_envs and rerun_recording need render_mode='rerun'")
 
     @property
     def raw(self) -> Any:
@@ -132,6 +161,8 @@ class TrackingVectorEnv(VectorEnv):
         else:
             self._start_times[mask] = now
             self._prev_dones[mask] = False
+        if self._rerun is not None:
+            self._rerun.reset(mask)
         return self._out("obs"), {}
 
     def step(
@@ -154,6 +185,8 @@ class TrackingVectorEnv(VectorEnv):
             self._start_times[self._prev_dones] = now
         b = self._buffers
         self._prev_dones = b["terminated"] | b["truncated"]
+        if self._rerun is not None:
+            self._rerun.step(b["reward"], a, self._prev_dones)
         infos: dict[str, Any] = {}
         if finished and self.episode_statistics:
             n = self.num_envs
