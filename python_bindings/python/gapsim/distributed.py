@@ -66,6 +66,26 @@ def _ray() -> Any:
     return ray
 
 
+def _suite_file(suite: str | os.PathLike[str]) -> Path:
+    """The suite argument as an existing file's path."""
+    path = Path(suite)
+    if not path.is_file():
+        raise FileNotFoundError(f"suite {path}: not a file (a suite .bin or a scenario JSON)")
+    return path
+
+
+def _spec_file(spec: str) -> bytes | None:
+    """The bytes of the checkpoint file behind a ``plantf:``/``torchscript:``/``rl:``
+    spec, for the workers to read a copy; ``None`` for a spec without a file."""
+    prefix = next((p for p in _FILE_SPECS if spec.startswith(p)), None)
+    if prefix is None:
+        return None
+    path = Path(spec[len(prefix) :])
+    if not path.is_file():
+        raise FileNotFoundError(f"{spec}: {path} is not a file")
+    return path.read_bytes()
+
+
 def _materialise(blob: bytes, suffix: str) -> str:
     """Writes ``blob`` once per node (by content hash) and returns its path."""
     digest = hashlib.sha256(blob).hexdigest()[:24]
@@ -146,9 +166,7 @@ def simulate(
     """
     ray = _ray()
     binary = gapsim_binary(binary)
-    suite_path = Path(suite)
-    if not suite_path.is_file():
-        raise FileNotFoundError(f"suite {suite_path}: not a file (a suite .bin or a scenario JSON)")
+    suite_path = _suite_file(suite)
     out = Path(out)
     # the workers read copies of the files: record the names given here, as one local
     # `gapsim simulate` of the same arguments records them
@@ -165,14 +183,7 @@ def simulate(
     ]
     if torch_threads is not None:
         args += ["--torch-threads", str(torch_threads)]
-    files = {}
-    for spec in (planner, tracker):
-        prefix = next((p for p in _FILE_SPECS if spec.startswith(p)), None)
-        if prefix:
-            path = Path(spec[len(prefix) :])
-            if not path.is_file():
-                raise FileNotFoundError(f"{spec}: {path} is not a file")
-            files[spec] = path.read_bytes()
+    files = {spec: blob for spec in (planner, tracker) if (blob := _spec_file(spec)) is not None}
 
     if not ray.is_initialized():
         ray.init(address=address, include_dashboard=False, logging_level="warning")
@@ -385,17 +396,9 @@ def train_adapter(
     """
     ray = _ray()
     binary = gapsim_binary(binary)
-    suite_path = Path(suite)
-    if not suite_path.is_file():
-        raise FileNotFoundError(f"suite {suite_path}: not a file (a suite .bin or a scenario JSON)")
+    suite_path = _suite_file(suite)
     out = Path(out)
-    planner_file = None
-    prefix = next((p for p in _FILE_SPECS if planner.startswith(p)), None)
-    if prefix:
-        path = Path(planner[len(prefix) :])
-        if not path.is_file():
-            raise FileNotFoundError(f"{planner}: {path} is not a file")
-        planner_file = path.read_bytes()
+    planner_file = _spec_file(planner)
     if not ray.is_initialized():
         ray.init(address=address, include_dashboard=False, logging_level="warning")
     if workers is None:
