@@ -38,7 +38,7 @@ pub const MAX_REPLAN_INTERVAL: usize = 40;
 /// A [`PlanNetwork`] as a [`Planner`] and a [`BatchPlanner`].
 pub struct NeuralPlanner<N> {
     net: N,
-    builders: HashMap<(usize, String), FeatureBuilder>,
+    builders: HashMap<usize, (String, FeatureBuilder)>,
     scenes: Vec<SceneFeatures>,
     global: Vec<[f64; 3]>,
     states: Vec<EgoState>,
@@ -118,17 +118,16 @@ impl<N: PlanNetwork> NeuralPlanner<N> {
     fn build_features(&mut self, inputs: &[&PlannerInput<'_>]) -> Result<(), PlanError> {
         self.scenes.clear();
         for input in inputs {
-            let key = (
-                input.scenario as *const Scenario as usize,
-                input.scenario.name.clone(),
-            );
-            if !self.builders.contains_key(&key) {
+            // keyed by address; the name guards against another scenario at a freed one
+            let key = input.scenario as *const Scenario as usize;
+            let name = &input.scenario.name;
+            if self.builders.get(&key).is_none_or(|(n, _)| n != name) {
                 let builder =
                     FeatureBuilder::new(input.scenario, self.net.feature_config().clone())
                         .map_err(|e| self.fail(e.to_string()))?;
-                self.builders.insert(key.clone(), builder);
+                self.builders.insert(key, (name.clone(), builder));
             }
-            let builder = self.builders.get_mut(&key).expect("inserted above");
+            let (_, builder) = self.builders.get_mut(&key).expect("inserted above");
             self.scenes.push(builder.build(input));
         }
         Ok(())
