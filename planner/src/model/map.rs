@@ -6,7 +6,7 @@ use std::borrow::Borrow;
 use tch::nn::{self, Module};
 use tch::{Kind, Tensor};
 
-use super::history::{gather_rows, scatter_rows};
+use super::history::gather_rows;
 use super::layers::{embedding, linear, tap, BatchNorm1d, Params, ReluMlp, Taps};
 use crate::batch::{Batch, POLYGON_TYPES, TRAFFIC_LIGHT_STATUSES};
 
@@ -64,19 +64,18 @@ impl PointsEncoder {
     }
 
     /// x (N, P, C), mask (N, P) bool -> (N, out_dim). A polygon without valid points gives 0.
-    /// Training runs planTF's dense formulation; inference the same function on the valid
-    /// points alone ([`PointsEncoder::forward_valid`]), which is what planning costs.
+    /// Computed on the valid points alone ([`PointsEncoder::forward_valid`]), in training
+    /// and inference: planTF's dense formulation is the same function with (N, P, 512)
+    /// intermediates (the tests keep the two equal, values and gradients).
     pub fn forward_t(&self, x: &Tensor, mask: &Tensor, train: bool) -> Tensor {
-        if train {
-            self.forward_dense(x, mask, true)
-        } else {
-            self.forward_valid(x, mask)
-        }
+        self.forward_valid(x, mask, train)
     }
 
     /// planTF's formulation: the valid points' features scattered into a zero-filled
     /// (N, P, 256) tensor, its max over the points concatenated to every point (N, P, 512),
-    /// the valid rows gathered again for `second_mlp`, scattered and max-pooled.
+    /// the valid rows gathered again for `second_mlp`, scattered and max-pooled. The
+    /// reference that [`PointsEncoder::forward_valid`] is tested against.
+    #[cfg(test)]
     fn forward_dense(&self, x: &Tensor, mask: &Tensor, train: bool) -> Tensor {
         let size = x.size();
         let (n, pts, c) = (size[0], size[1], size[2]);
@@ -86,6 +85,7 @@ impl PointsEncoder {
         }
         let h = self.first_mlp.forward_t(&valid, train);
         let hc = h.size()[1];
+        use super::history::scatter_rows;
         let feats = scatter_rows(n * pts, &idx, &h).reshape([n, pts, hc]);
         let pooled = feats.max_dim(1, false).0;
         let feats = Tensor::cat(
@@ -100,13 +100,14 @@ impl PointsEncoder {
             .0
     }
 
-    /// The same function in evaluation mode without the dense (N, P, ...) tensors: the
-    /// max-pools reduce the valid rows per polygon (`scatter_reduce`, amax: `index_reduce`
+    /// The same function without the dense (N, P, ...) tensors: the max-pools reduce the valid rows per polygon (`scatter_reduce`, amax: `index_reduce`
     /// does the same but prints libtorch's "beta" warning), clamped at 0
     /// where a polygon has invalid points (the dense max sees their zeros); the pooled
     /// half of `second_mlp`'s first layer is applied once per polygon
-    /// (`W [h, p] = W_h h + W_p p`) instead of to a concatenation at every point.
-    pub fn forward_valid(&self, x: &Tensor, mask: &Tensor) -> Tensor {
+    /// (`W [h, p] = W_h h + W_p p`) instead of to a concatenation at every point. In
+    /// training BatchNorm normalises over the same valid rows as the dense form, and the
+    /// gradients of `amax` reach the same maximal rows as `max_dim`'s.
+    pub fn forward_valid(&self, x: &Tensor, mask: &Tensor, train: bool) -> Tensor {
         let size = x.size();
         let (n, pts, c) = (size[0], size[1], size[2]);
         let (valid, idx) = gather_rows(&x.reshape([n * pts, c]), &mask.reshape([-1]));
@@ -126,7 +127,7 @@ impl PointsEncoder {
                 .internal_scatter_reduce(0, &index, rows, "amax", false);
             max.clamp_min(0.0).where_self(&partial, &max)
         };
-        let h = self.first_mlp.forward_t(&valid, false);
+        let h = self.first_mlp.forward_t(&valid, train);
         let hc = h.size()[1];
         let pooled = pool(&h);
         let first = &self.second_mlp.l0;
@@ -139,7 +140,7 @@ impl PointsEncoder {
         let h2 = self
             .second_mlp
             .l3
-            .forward(&self.second_mlp.bn1.forward_t(&z, false).relu());
+            .forward(&self.second_mlp.bn1.forward_t(&z, train).relu());
         pool(&h2)
     }
 }
@@ -260,7 +261,7 @@ mod tests {
         let _ = mask.get(1).fill_(0); // empty
         let _ = mask.get(2).narrow(0, 5, 15).fill_(0); // partial
         let dense = tch::no_grad(|| enc.forward_dense(&x, &mask, false));
-        let valid = tch::no_grad(|| enc.forward_valid(&x, &mask));
+        let valid = tch::no_grad(|| enc.forward_valid(&x, &mask, false));
         assert_eq!(valid.size(), vec![n, 32]);
         let diff = f64::try_from((&dense - &valid).abs().max()).unwrap();
         assert!(diff < 1e-5, "max difference {diff}");
@@ -271,7 +272,76 @@ mod tests {
         assert!(f64::try_from(valid.get(2).min()).unwrap() >= 0.0);
         // and with no valid point at all
         let none = mask.zeros_like();
-        let zeros = tch::no_grad(|| enc.forward_valid(&x, &none));
+        let zeros = tch::no_grad(|| enc.forward_valid(&x, &none, false));
         assert_eq!(f64::try_from(zeros.abs().sum(Kind::Float)).unwrap(), 0.0);
+    }
+
+    /// In training (BatchNorm on batch statistics, with gradients) the valid-points path
+    /// gives the dense formulation's output, parameter gradients and running statistics.
+    #[test]
+    fn valid_points_training_equals_the_dense_formulation() {
+        tch::manual_seed(11);
+        let vs = VarStore::new(Device::Cpu);
+        let enc = PointsEncoder::new(vs.root() / "enc", 6, 32);
+        let (n, pts) = (12, 20);
+        let x = Tensor::randn([n, pts, 6], (Kind::Float, Device::Cpu));
+        let mask = Tensor::rand([n, pts], (Kind::Float, Device::Cpu)).gt(0.4);
+        let _ = mask.get(0).fill_(1); // full
+        let _ = mask.get(1).fill_(0); // empty
+        let _ = mask.get(2).narrow(0, 3, 17).fill_(0); // partial
+        let weights = Tensor::randn([n, 32], (Kind::Float, Device::Cpu));
+        let start: Vec<(String, Tensor)> = vs
+            .variables()
+            .into_iter()
+            .map(|(k, t)| (k, t.copy()))
+            .collect();
+        // from the same start: the output, and each variable's gradient (the running
+        // statistics, which have none, by value)
+        let run = |dense: bool| {
+            tch::no_grad(|| {
+                for (k, t) in &start {
+                    vs.variables()[k].shallow_clone().copy_(t);
+                }
+            });
+            for t in vs.trainable_variables() {
+                let mut g = t.grad();
+                if g.defined() {
+                    let _ = g.zero_();
+                }
+            }
+            let out = if dense {
+                enc.forward_dense(&x, &mask, true)
+            } else {
+                enc.forward_valid(&x, &mask, true)
+            };
+            (&out * &weights).sum(Kind::Float).backward();
+            let mut named: Vec<(String, Tensor)> = vs
+                .variables()
+                .into_iter()
+                .map(|(k, t)| {
+                    let g = t.grad();
+                    let v = if g.defined() { g.copy() } else { t.detach().copy() };
+                    (k, v)
+                })
+                .collect();
+            named.sort_by(|a, b| a.0.cmp(&b.0));
+            (out.detach(), named)
+        };
+        let (out_d, grads_d) = run(true);
+        let (out_v, grads_v) = run(false);
+        let diff = f64::try_from((&out_d - &out_v).abs().max()).unwrap();
+        assert!(diff < 1e-5, "output difference {diff}");
+        assert_eq!(grads_d.len(), grads_v.len());
+        for ((name, d), (_, v)) in grads_d.iter().zip(&grads_v) {
+            let scale = f64::try_from(d.abs().max()).unwrap().max(1.0);
+            let diff = f64::try_from((d - v).abs().max()).unwrap();
+            assert!(diff < 1e-4 * scale, "{name}: difference {diff} (scale {scale})");
+        }
+        // the first layer's gradient is not zero, so the comparison compares something
+        let (_, g) = grads_v
+            .iter()
+            .find(|(k, _)| k.ends_with("first_mlp.0.weight"))
+            .unwrap();
+        assert!(f64::try_from(g.abs().sum(Kind::Float)).unwrap() > 1e-3);
     }
 }
