@@ -320,7 +320,11 @@ mod tests {
                 .into_iter()
                 .map(|(k, t)| {
                     let g = t.grad();
-                    let v = if g.defined() { g.copy() } else { t.detach().copy() };
+                    let v = if g.defined() {
+                        g.copy()
+                    } else {
+                        t.detach().copy()
+                    };
                     (k, v)
                 })
                 .collect();
@@ -335,7 +339,10 @@ mod tests {
         for ((name, d), (_, v)) in grads_d.iter().zip(&grads_v) {
             let scale = f64::try_from(d.abs().max()).unwrap().max(1.0);
             let diff = f64::try_from((d - v).abs().max()).unwrap();
-            assert!(diff < 1e-4 * scale, "{name}: difference {diff} (scale {scale})");
+            assert!(
+                diff < 1e-4 * scale,
+                "{name}: difference {diff} (scale {scale})"
+            );
         }
         // the first layer's gradient is not zero, so the comparison compares something
         let (_, g) = grads_v
