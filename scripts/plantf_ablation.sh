@@ -51,49 +51,44 @@ train() {
   for p in "${pids[@]}"; do wait "$p"; done
 }
 
-run() { # DIR ARGS...: one `gapsim simulate` unless its summary exists
-  local dir=$1
-  shift
-  [ -f "$dir/summary.json" ] && return 0
-  "$GAPSIM" simulate "$@" --torch-threads 1 --out "$dir" > /dev/null
+drive() { # NAME TRACKER_LABEL ARGS...: one `gapsim simulate` of the current checkpoint
+  # (skipped when its summary exists), and its row for the CSV
+  local dir=$e-$1 tracker=$2
+  shift 2
+  [ -f "$dir/summary.json" ] \
+    || "$GAPSIM" simulate --planner "plantf:$ckpt" "$@" --torch-threads 1 --out "$dir" > /dev/null
+  specs+=("$dir:$(label $arm):$s${tracker:+:$tracker}")
+}
+
+train_adapter() { # the log-replay adapter fine-tuned on the current checkpoint
+  adapter=$OUT/adapter-s$s
+  [ -f "$adapter/done" ] && return 0
+  "$GAPSIM" train-adapter --planner "plantf:$ckpt" \
+    --init-from out/study/adapter-kinematic/checkpoint.safetensors --steps 81920 \
+    --seed "$s" --out "$adapter" > "$adapter.log" 2>&1
+  touch "$adapter/done"
 }
 
 evaluate() {
-  local specs=()
+  local specs=() s arm ckpt e adapter suite file
   for s in "$@"; do
     for arm in state3 state6 sde; do
-      local ckpt=$OUT/$arm-s$s/checkpoint.safetensors e=$OUT/eval/$arm-s$s
+      ckpt=$OUT/$arm-s$s/checkpoint.safetensors
+      e=$OUT/eval/$arm-s$s
+      [ $arm = sde ] && train_adapter
       for suite in random hard; do
-        local file=$SUITES/synth-test14-$suite-seed0-n20.bin
-        run "$e-lqr-$suite" --suite "$file" --planner "plantf:$ckpt" --tracker lqr
-        run "$e-lqr-$suite-rcls" --suite "$file" --planner "plantf:$ckpt" --tracker lqr --agents idm
-        specs+=("$e-lqr-$suite:$(label $arm):$s" "$e-lqr-$suite-rcls:$(label $arm):$s")
-        if [ $arm = sde ]; then
-          run "$e-ols-$suite" --suite "$file" --planner "plantf:$ckpt" --mode open
-          specs+=("$e-ols-$suite:$(label $arm):$s")
-        fi
+        file=$SUITES/synth-test14-$suite-seed0-n20.bin
+        drive "lqr-$suite" "" --suite "$file" --tracker lqr
+        drive "lqr-$suite-rcls" "" --suite "$file" --tracker lqr --agents idm
+        [ $arm = sde ] || continue
+        drive "ols-$suite" "" --suite "$file" --mode open
+        drive "adapter-$suite" rl:log-replay-finetuned --suite "$file" \
+          --tracker "rl:$adapter/checkpoint.safetensors"
+        drive "adapter-$suite-rcls" rl:log-replay-finetuned --suite "$file" \
+          --tracker "rl:$adapter/checkpoint.safetensors" --agents idm
       done
-      if [ $arm = sde ]; then
-        local adapter=$OUT/adapter-s$s
-        if [ ! -f "$adapter/done" ]; then
-          "$GAPSIM" train-adapter --planner "plantf:$ckpt" \
-            --init-from out/study/adapter-kinematic/checkpoint.safetensors --steps 81920 \
-            --seed "$s" --out "$adapter" > "$adapter.log" 2>&1
-          touch "$adapter/done"
-        fi
-        for suite in random hard; do
-          local file=$SUITES/synth-test14-$suite-seed0-n20.bin
-          run "$e-adapter-$suite" --suite "$file" --planner "plantf:$ckpt" \
-            --tracker "rl:$adapter/checkpoint.safetensors"
-          run "$e-adapter-$suite-rcls" --suite "$file" --planner "plantf:$ckpt" \
-            --tracker "rl:$adapter/checkpoint.safetensors" --agents idm
-          specs+=("$e-adapter-$suite:$(label $arm):$s:rl:log-replay-finetuned"
-            "$e-adapter-$suite-rcls:$(label $arm):$s:rl:log-replay-finetuned")
-        done
-        run "$e-perfect-random" --suite $SUITES/synth-test14-random-seed0-n20.bin \
-          --planner "plantf:$ckpt" --tracker perfect
-        specs+=("$e-perfect-random:$(label $arm):$s")
-      fi
+      [ $arm = sde ] && drive perfect-random "" \
+        --suite $SUITES/synth-test14-random-seed0-n20.bin --tracker perfect
       cp "$OUT/$arm-s$s/log.csv" "docs/results/plantf_ablation_s${s}_${arm}_log.csv"
     done
   done

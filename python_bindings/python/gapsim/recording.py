@@ -64,9 +64,9 @@ def _rerun() -> Any:
 class EnvLogger:
     """Logs gymnasium env steps to a Rerun recording (``render_mode="rerun"`` of
     :class:`gapsim.TrackingEnv` and :class:`gapsim.TrackingVectorEnv`): for each logged env
-    ``i`` of the raw env, under ``entities[i]``, the top-down view (JPEG) as ``VIEW/view``
-    and the scalars ``VIEW/reward``, ``VIEW/speed``, ``VIEW/action/accel`` and
-    ``VIEW/action/steering_rate``, on the timelines ``env_step`` (steps since the env was
+    ``i`` of the raw env, with ``E = entities[i]``, the top-down view (JPEG) as ``E/view``
+    and the scalars ``E/reward``, ``E/speed``, ``E/action/accel`` and
+    ``E/action/steering_rate``, on the timelines ``env_step`` (steps since the env was
     made) and ``episode`` (that env's episode index).
 
     ``recording``: a ``rerun.RecordingStream``, or ``None`` for a new one that spawns the
