@@ -12,10 +12,11 @@ pub mod layout;
 mod recipes;
 mod world;
 
-pub use world::{ego_box, LogNoise};
+pub use world::{ego_box, LogNoise, Takeover};
 
 use crate::map::MapError;
 use crate::scenario::{Metadata, Scenario, ScenarioType, Suite, SCENARIO_FORMAT};
+use crate::state::EgoState;
 use crate::vehicle::VehicleParameters;
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -74,7 +75,20 @@ pub fn mix(seed: u64, stream: u64) -> u64 {
 
 /// Why a generated log was rejected, or `None` if it is clean and of type `t`.
 pub fn rejection(s: &Scenario, t: ScenarioType) -> Option<String> {
-    for (f, e) in s.ego.iter().enumerate() {
+    if let Some(r) = contact(s, 0..s.ego.len()) {
+        return Some(r);
+    }
+    if !crate::scenario::tag::matches(s, t) {
+        return Some(format!("log does not meet the {} criteria", t.name()));
+    }
+    None
+}
+
+/// The first contact of the logged ego over `frames`: an agent's box touched, or an ego
+/// corner 0.3 m or more off the drivable area.
+fn contact(s: &Scenario, frames: std::ops::Range<usize>) -> Option<String> {
+    for f in frames {
+        let e = &s.ego[f];
         let eb = ego_box(e);
         for a in &s.agents {
             let st = a.states[f];
@@ -96,15 +110,21 @@ pub fn rejection(s: &Scenario, t: ScenarioType) -> Option<String> {
             }
         }
     }
-    if !crate::scenario::tag::matches(s, t) {
-        return Some(format!("log does not meet the {} criteria", t.name()));
-    }
     None
 }
 
 /// Runs the recipe of `t` once with exactly `seed`, without the cleanliness and type checks
 /// (for inspecting what a recipe produces; [`generate`] retries until the checks pass).
 pub fn generate_unchecked(t: ScenarioType, seed: u64) -> Result<Scenario, GenerateError> {
+    run_recipe(t, seed, None)
+}
+
+/// The recipe of `t` run with exactly `seed`, the expert taking over at `takeover`.
+fn run_recipe(
+    t: ScenarioType,
+    seed: u64,
+    takeover: Option<&Takeover>,
+) -> Result<Scenario, GenerateError> {
     let frames = HISTORY_FRAMES + ITERATIONS + 1 + FUTURE_FRAMES;
     let dice = recipes::Dice::new(world::rng_for(seed));
     let w = recipes::build(t, &dice)?.world;
@@ -120,7 +140,13 @@ pub fn generate_unchecked(t: ScenarioType, seed: u64) -> Result<Scenario, Genera
             }
         }
     }
-    let logs = w.run(WARMUP_FRAMES, frames, LogNoise::default(), &mut rng);
+    let logs = w.run(
+        WARMUP_FRAMES,
+        frames,
+        LogNoise::default(),
+        &mut rng,
+        takeover,
+    );
     let v = VehicleParameters::pacifica();
     Ok(Scenario {
         format: SCENARIO_FORMAT.to_owned(),
@@ -142,6 +168,91 @@ pub fn generate_unchecked(t: ScenarioType, seed: u64) -> Result<Scenario, Genera
             origin: None,
         },
     })
+}
+
+/// The expert's answer to the states another driver led the ego to (DAgger's label): the
+/// generated `scenario` run again with the ego's log up to frame `frame` replaced by
+/// `history` (its last state at `frame`, rear axle, the states 0.1 s apart), from where the
+/// generator's expert drives on (its driver model, the same traffic and lights, the same
+/// log noise after `frame`). Agents after `frame` react to that expert, as in any generated
+/// log. The log is [`TakeoverLog::Unclean`] when the expert's continuation touches an
+/// agent or leaves the drivable area within `horizon` frames after `frame`.
+pub fn expert_takeover(
+    scenario: &Scenario,
+    frame: usize,
+    history: &[EgoState],
+    horizon: usize,
+) -> Result<TakeoverLog, TakeoverError> {
+    let refuse = |problem: String| TakeoverError {
+        scenario: scenario.name.clone(),
+        problem,
+    };
+    let meta = &scenario.metadata;
+    if meta.source != "generator" || meta.version != GENERATOR_VERSION {
+        return Err(refuse(format!(
+            "only a scenario of this generator ({GENERATOR_VERSION}) has an expert to take over, this one is from {} {}",
+            meta.source, meta.version
+        )));
+    }
+    let (Some(t), Some(seed)) = (scenario.scenario_type, meta.seed) else {
+        return Err(refuse("its metadata lack the type or the seed".into()));
+    };
+    let attempt = meta
+        .origin
+        .as_deref()
+        .and_then(|o| o.strip_prefix("attempt "))
+        .and_then(|a| a.parse::<u64>().ok())
+        .ok_or_else(|| {
+            refuse(format!(
+                "metadata.origin is {:?}, expected \"attempt N\"",
+                meta.origin
+            ))
+        })?;
+    let Some(&now) = history.last() else {
+        return Err(refuse("an empty ego history".into()));
+    };
+    if history.len() > frame + 1 || frame + horizon >= scenario.ego.len() {
+        return Err(refuse(format!(
+            "a history of {} states ending at frame {frame} with {horizon} frames after it does not fit the log's {} frames",
+            history.len(),
+            scenario.ego.len()
+        )));
+    }
+    let takeover = Takeover { frame, ego: now };
+    let mut s =
+        run_recipe(t, mix(seed, attempt), Some(&takeover)).map_err(|e| refuse(e.to_string()))?;
+    let start = frame + 1 - history.len();
+    for (k, e) in history.iter().enumerate() {
+        s.ego[start + k] = EgoState {
+            time_us: s.ego[start + k].time_us,
+            ..*e
+        };
+    }
+    s.name.clone_from(&scenario.name);
+    s.metadata.clone_from(&scenario.metadata);
+    Ok(match contact(&s, frame + 1..frame + 1 + horizon) {
+        None => TakeoverLog::Clean(Box::new(s)),
+        Some(reason) => TakeoverLog::Unclean(reason),
+    })
+}
+
+/// What [`expert_takeover`] gives.
+#[derive(Debug, Clone)]
+pub enum TakeoverLog {
+    /// The log with the expert's continuation.
+    Clean(Box<Scenario>),
+    /// The continuation's first contact (no label from it).
+    Unclean(String),
+}
+
+/// A scenario the expert cannot take over.
+#[derive(Debug, Error)]
+#[error("expert takeover of {scenario}: {problem}")]
+pub struct TakeoverError {
+    /// The scenario's name.
+    pub scenario: String,
+    /// What is wrong.
+    pub problem: String,
 }
 
 /// Generates one clean scenario of type `t` from `seed`: attempts with seeds derived from

@@ -205,6 +205,16 @@ pub struct Logs {
     pub lights: Vec<TrafficLightTrack>,
 }
 
+/// The expert taking over from another driver: at recorded frame `frame` the world's ego
+/// is put in state `ego` (noise-free, rear axle) and the expert drives on from it.
+#[derive(Debug, Clone, Copy)]
+pub struct Takeover {
+    /// The recorded frame of the takeover.
+    pub frame: usize,
+    /// The ego's state at that frame.
+    pub ego: EgoState,
+}
+
 /// Localisation noise of the logged ego: AR(1) position noise and white heading noise.
 #[derive(Debug, Clone, Copy)]
 pub struct LogNoise {
@@ -378,13 +388,17 @@ impl World {
         best
     }
 
-    /// Runs the world for `warmup + frames` steps and records the last `frames`.
+    /// Runs the world for `warmup + frames` steps and records the last `frames`. With a
+    /// `takeover`, the expert ego is put in the takeover's state at that recorded frame
+    /// (before it is recorded) and drives on from there; everything before is unchanged,
+    /// and the log noise draws are the same.
     pub fn run(
         mut self,
         warmup: usize,
         frames: usize,
         noise: LogNoise,
         rng: &mut ChaCha8Rng,
+        takeover: Option<&Takeover>,
     ) -> Logs {
         let ego_params = VehicleParameters::pacifica();
         let d = ego_params.rear_axle_to_center;
@@ -451,6 +465,11 @@ impl World {
             let t = t0 + step as f64 * DT;
             for sp in &self.signals {
                 lights[sp.light as usize] = sp.state(t);
+            }
+            if let Some(to) = takeover.filter(|to| step == warmup + to.frame) {
+                ego = to.ego;
+                // the driver's hands are where the wheels are
+                steer_cmd = ego.steering_angle;
             }
             let ego_center = ego.center(d);
             let record = step >= warmup;
