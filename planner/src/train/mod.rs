@@ -10,6 +10,7 @@
 //! index and the trainer's state (weights, AdamW moments, step), which a checkpoint holds
 //! (on the CPU with the same thread count).
 
+pub mod dagger;
 pub mod optim;
 pub mod stream;
 
@@ -65,6 +66,9 @@ pub struct TrainConfig {
     pub seed: u64,
     /// Train on freshly generated scenarios every epoch ([`stream`]) instead of a suite.
     pub stream: Option<stream::StreamConfig>,
+    /// Takeover samples of the generator's expert in the epochs of a streamed run
+    /// ([`dagger`]).
+    pub dagger: Option<dagger::DaggerConfig>,
 }
 
 /// Largest `batch_size` (the presets use 32 and 128; one batch's activations and
@@ -96,6 +100,7 @@ impl TrainConfig {
             val_fraction: 0.1,
             seed: 0,
             stream: None,
+            dagger: None,
         }
     }
 
@@ -164,6 +169,15 @@ impl TrainConfig {
         }
         if let Some(stream) = &self.stream {
             stream.validate()?;
+        }
+        if let Some(dagger) = &self.dagger {
+            if self.stream.is_none() {
+                return bad(
+                    "dagger",
+                    "needs a streamed run (--stream): the takeover samples take the place of some of each epoch's fresh samples".into(),
+                );
+            }
+            dagger.validate(self.epochs)?;
         }
         if self.sample_every == 0 {
             return bad("sample_every", "must be at least 1".into());
