@@ -8,14 +8,21 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use gapsim_env::dynamics::VehicleModel;
 use gapsim_env::scenario::{write_atomic_bytes, Scenario};
+use gapsim_env::sim::run_batch_lockstep;
 use gapsim_env::sim::SimMode;
 use gapsim_planner::checkpoint::WeightsFile;
 use gapsim_planner::features::PerturbationMode;
-use gapsim_planner::train::stream::{generate_jobs, validation_jobs, EpochStream, StreamConfig};
+use gapsim_planner::train::dagger::{
+    dagger_jobs, replace_rng, takeover_samples, DaggerConfig, Takeovers,
+};
+use gapsim_planner::train::stream::{
+    generate_jobs, reserved_seeds, validation_jobs, EpochStream, StreamConfig,
+};
 use gapsim_planner::train::{
     split_scenarios, Dataset, EpochStats, EvalStats, TrainConfig, Trainer,
 };
 use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
@@ -105,6 +112,20 @@ pub struct TrainPlannerArgs {
     /// Validation scenarios of each type in that closed-loop evaluation.
     #[arg(long, default_value_t = 4)]
     eval_per_type: usize,
+    /// DAgger with the generator's expert (streamed runs): from epoch --dagger-from on, the
+    /// network drives fresh scenarios behind LQR, the expert takes over every
+    /// --dagger-every iterations, and its answers replace as many of the epoch's samples.
+    #[arg(long)]
+    dagger: bool,
+    /// The first epoch (1-based) trained with takeover samples.
+    #[arg(long, default_value_t = 3)]
+    dagger_from: usize,
+    /// Scenarios of each type driven per DAgger epoch.
+    #[arg(long, default_value_t = 20)]
+    dagger_per_type: usize,
+    /// Iterations between two takeovers of a drive.
+    #[arg(long, default_value_t = 10)]
+    dagger_every: usize,
 }
 
 /// Merges the JSON object `patch` into `base` (objects field by field).
@@ -174,12 +195,29 @@ fn config_from_args(args: &TrainPlannerArgs) -> Result<TrainConfig> {
             threads: args.stream_threads,
         });
     }
+    if args.dagger {
+        if !args.stream {
+            bail!("--dagger needs --stream: the takeover samples take the place of some of each epoch's fresh samples");
+        }
+        if args.dagger_from < 2 || args.dagger_from > config.epochs {
+            bail!(
+                "--dagger-from {}: expected 2 to {} (--epochs; epoch 1 trains the network that first drives)",
+                args.dagger_from,
+                config.epochs
+            );
+        }
+        config.dagger = Some(DaggerConfig {
+            from_epoch: args.dagger_from.saturating_sub(1),
+            per_type: args.dagger_per_type,
+            every: args.dagger_every,
+        });
+    }
     config.seed = args.seed;
     config.validate().context("training config")?;
     Ok(config)
 }
 
-const CSV_HEADER: &str = "epoch,step,samples,lr,loss,ego_reg,ego_cls,agent_reg,grad_norm,perturbed,samples_per_s,build_s,val_loss,val_min_ade,val_min_fde,val_miss_rate,val_nr_cls\n";
+const CSV_HEADER: &str = "epoch,step,samples,lr,loss,ego_reg,ego_cls,agent_reg,grad_norm,perturbed,samples_per_s,build_s,takeovers,val_loss,val_min_ade,val_min_fde,val_miss_rate,val_nr_cls\n";
 
 fn csv_row(e: &EpochStats, v: &Option<EvalStats>, samples_seen: usize) -> String {
     let val = match v {
@@ -194,7 +232,7 @@ fn csv_row(e: &EpochStats, v: &Option<EvalStats>, samples_seen: usize) -> String
         None => ",,,,".into(),
     };
     format!(
-        "{},{},{samples_seen},{},{},{},{},{},{},{},{:.1},{:.1},{val}\n",
+        "{},{},{samples_seen},{},{},{},{},{},{},{},{:.1},{:.1},{},{val}\n",
         e.epoch,
         e.step,
         e.lr,
@@ -205,7 +243,8 @@ fn csv_row(e: &EpochStats, v: &Option<EvalStats>, samples_seen: usize) -> String
         e.grad_norm,
         e.perturbed,
         e.samples_per_s,
-        e.build_s
+        e.build_s,
+        e.takeovers
     )
 }
 
@@ -261,6 +300,78 @@ fn learning_curve(history: &[(EpochStats, Option<EvalStats>)], out: &Path) -> Re
         )?;
     }
     Ok(())
+}
+
+/// What DAgger did in an epoch.
+struct DaggerEpoch {
+    drives: usize,
+    failed: usize,
+    samples: usize,
+    unclean: usize,
+    replaced: usize,
+    seconds: f64,
+}
+
+/// DAgger's part of `epoch`: the checkpoint at `ckpt` drives the epoch's DAgger scenarios
+/// behind LQR (non-reactive agents, batched), and the expert's takeovers replace as many
+/// of `data`'s samples.
+fn dagger_epoch(
+    ckpt: &Path,
+    config: &TrainConfig,
+    dagger: &DaggerConfig,
+    epoch: usize,
+    data: &mut Dataset,
+) -> Result<DaggerEpoch> {
+    let start = Instant::now();
+    let jobs = dagger_jobs(config.seed, epoch, dagger.per_type, &reserved_seeds());
+    let scenarios = generate_jobs(&jobs)?;
+    let planner = PlannerSpec::parse(&format!("plantf:{}", ckpt.display()))?;
+    let mut batched = planner
+        .batch_planner()?
+        .context("a PlanTF checkpoint plans batched")?;
+    let tracker = TrackerSpec::parse("lqr")?;
+    let model = VehicleModel::from_name("kinematic").context("kinematic model")?;
+    let bar = ProgressBar::new(scenarios.len() as u64);
+    bar.set_style(
+        ProgressStyle::with_template(&format!(
+            "epoch {} DAgger drives [{{bar:40}}] {{pos}}/{{len}} scenarios ({{elapsed}}, eta {{eta}})",
+            epoch + 1
+        ))
+        .context("progress template")?
+        .progress_chars("=> "),
+    );
+    let drives = run_batch_lockstep(
+        &scenarios,
+        SimMode::ClosedLoopNonReactive,
+        batched.as_mut(),
+        &|| {
+            tracker
+                .build(&model)
+                .expect("LQR builds for the kinematic model")
+        },
+        &|_, h| (h.first_frame, h.ego.clone()),
+        &|done, _| bar.set_position(done as u64),
+    );
+    bar.finish_and_clear();
+    let failed = drives.iter().filter(|d| d.is_err()).count();
+    let takeovers: Vec<Takeovers> = scenarios
+        .par_iter()
+        .zip(&drives)
+        .filter_map(|(s, d)| d.as_ref().ok().map(|(first, ego)| (s, *first, ego)))
+        .map(|(s, first, ego)| takeover_samples(s, first, ego, dagger.every, &config.features))
+        .collect::<Result<_, _>>()?;
+    let unclean = takeovers.iter().map(|t| t.unclean).sum();
+    let samples: Vec<_> = takeovers.into_iter().flat_map(|t| t.samples).collect();
+    let n = samples.len();
+    let replaced = data.replace_some(samples, &mut replace_rng(config.seed, epoch));
+    Ok(DaggerEpoch {
+        drives: scenarios.len(),
+        failed,
+        samples: n,
+        unclean,
+        replaced,
+        seconds: start.elapsed().as_secs_f64(),
+    })
 }
 
 /// NR-CLS [0, 100] of the checkpoint at `ckpt` behind LQR on `scenarios`.
@@ -402,7 +513,7 @@ pub fn train_planner(args: TrainPlannerArgs) -> Result<ExitCode> {
                 generate_jobs(&validation_jobs(
                     config.seed,
                     args.eval_per_type.min(sc.val_per_type),
-                    &gapsim_planner::train::stream::reserved_seeds(),
+                    &reserved_seeds(),
                 ))?
             } else {
                 Vec::new()
@@ -442,10 +553,28 @@ pub fn train_planner(args: TrainPlannerArgs) -> Result<ExitCode> {
     while trainer.state().epochs_done < config.epochs {
         let epoch = trainer.state().epochs_done;
         let last = epoch + 1 == config.epochs;
-        let streamed = match stream.as_mut() {
+        let mut streamed = match stream.as_mut() {
             Some(st) => Some(st.take(epoch, !last && args.stop_after != Some(this_run + 1))?),
             None => None,
         };
+        let mut takeovers = 0;
+        if let (Some(d), Some(e)) = (&config.dagger, streamed.as_mut()) {
+            if epoch >= d.from_epoch {
+                let done = dagger_epoch(&ckpt, &config, d, epoch, &mut e.data)?;
+                println!(
+                    "epoch {}: DAgger drove {} scenarios ({} failed) in {:.0} s: {} takeover samples ({} unclean takeovers left out) in the place of {} of the epoch's {} samples",
+                    epoch + 1,
+                    done.drives,
+                    done.failed,
+                    done.seconds,
+                    done.samples,
+                    done.unclean,
+                    done.replaced,
+                    e.data.len()
+                );
+                takeovers = done.replaced;
+            }
+        }
         let train: &Dataset = match (&streamed, &mut fixed) {
             (Some(e), _) => &e.data,
             (None, Some(d)) => d,
@@ -468,6 +597,7 @@ pub fn train_planner(args: TrainPlannerArgs) -> Result<ExitCode> {
         })?;
         bar.finish_and_clear();
         stats.build_s = streamed.as_ref().map_or(0.0, |e| e.build_s);
+        stats.takeovers = takeovers;
         let eval = if val.is_empty() {
             None
         } else {

@@ -1043,11 +1043,132 @@ fn a_streamed_training_records_its_learning_curve() {
     // 14 scenarios x 5 samples (172 training frames, one every 40) per epoch
     assert_eq!((rows[0][2], rows[1][2]), ("70", "140"), "{log}");
     for r in &rows {
-        let nr_cls: f64 = r[16].parse().unwrap();
+        let nr_cls: f64 = r[17].parse().unwrap();
         assert!((0.0..=100.0).contains(&nr_cls), "{log}");
     }
     assert!(d.join("run/learning_curve_min_ade.png").is_file());
     assert!(d.join("run/learning_curve_nr_cls.png").is_file());
+}
+
+/// `train-planner --stream --dagger`: from the second epoch the network drives 14 fresh
+/// scenarios and the expert's takeovers (3 per drive, at iterations 50, 100, 150) replace
+/// as many of the epoch's 70 samples; without --stream, or from epoch 1, it is refused.
+#[test]
+fn dagger_replaces_samples_with_the_expert_s_takeovers() {
+    let d = scratch_dir("train-planner-dagger");
+    let config = write(
+        &d,
+        "plantf.json",
+        r#"{"model": {"dim": 16, "encoder_depth": 1, "num_heads": 2, "num_modes": 2},
+            "epochs": 3, "batch_size": 16, "sample_every": 40}"#,
+    );
+    let run = |extra: &[&str], out: &str| {
+        gapsim()
+            .args([
+                "train-planner",
+                "--per-type",
+                "1",
+                "--stream-val-per-type",
+                "1",
+            ])
+            .args(extra)
+            .arg("--config")
+            .arg(&config)
+            .args(["--torch-threads", "1", "--out"])
+            .arg(d.join(out))
+            .output()
+            .unwrap()
+    };
+    let o = run(
+        &[
+            "--stream",
+            "--dagger",
+            "--dagger-from",
+            "2",
+            "--dagger-per-type",
+            "1",
+            "--dagger-every",
+            "50",
+        ],
+        "run",
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(
+        out.matches("DAgger drove 14 scenarios (0 failed)").count(),
+        2,
+        "{out}"
+    );
+    let log = std::fs::read_to_string(d.join("run/log.csv")).unwrap();
+    let rows: Vec<Vec<&str>> = log
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    // the epochs keep their 70 samples; epochs 2 and 3 hold up to 14 x 3 takeovers
+    assert_eq!(
+        rows.iter().map(|r| r[2]).collect::<Vec<_>>(),
+        ["70", "140", "210"],
+        "{log}"
+    );
+    // every drive makes its 3 takeovers: a sample each, or left out as unclean (this
+    // barely trained network crashes often); the log counts the samples
+    let said: Vec<(usize, usize)> = out
+        .lines()
+        .filter_map(|l| {
+            let (_, rest) = l.split_once(" s: ")?;
+            let mut words = rest.split([' ', '(']).filter(|w| !w.is_empty());
+            let samples = words.next()?.parse().ok()?;
+            let unclean = words.nth(2)?.parse().ok()?;
+            Some((samples, unclean))
+        })
+        .collect();
+    assert_eq!(said.len(), 2, "{out}");
+    assert!(said.iter().all(|(n, u)| n + u == 42), "{out}");
+    let takeovers: Vec<usize> = rows.iter().map(|r| r[12].parse().unwrap()).collect();
+    assert_eq!(takeovers, [0, said[0].0, said[1].0], "{log}");
+    // stopped after epoch 2 and resumed: the same run (the drives of epoch 3 are the
+    // checkpoint's), all but the timing columns
+    let dagger = [
+        "--stream",
+        "--dagger",
+        "--dagger-from",
+        "2",
+        "--dagger-per-type",
+        "1",
+        "--dagger-every",
+        "50",
+    ];
+    let first = run(&[&dagger[..], &["--stop-after", "2"]].concat(), "resumed");
+    assert!(first.status.success());
+    let again = run(&[&dagger[..], &["--resume"]].concat(), "resumed");
+    assert!(
+        again.status.success(),
+        "{}",
+        String::from_utf8_lossy(&again.stderr)
+    );
+    let untimed = |log: &str| -> Vec<String> {
+        log.lines()
+            .map(|l| {
+                let mut c: Vec<&str> = l.split(',').collect();
+                c.drain(10..12); // samples_per_s, build_s
+                c.join(",")
+            })
+            .collect()
+    };
+    let resumed = std::fs::read_to_string(d.join("resumed/log.csv")).unwrap();
+    assert_eq!(untimed(&resumed), untimed(&log));
+    for (args, want) in [
+        (&["--dagger"][..], "--dagger needs --stream"),
+        (
+            &["--stream", "--dagger", "--dagger-from", "1"][..],
+            "--dagger-from 1: expected 2 to 3",
+        ),
+    ] {
+        let o = run(args, "refused");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && err.contains(want), "{err}");
+    }
 }
 
 fn metric_cases() -> PathBuf {

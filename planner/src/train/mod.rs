@@ -321,6 +321,9 @@ pub struct EpochStats {
     /// stream's own threads while the previous epoch trained).
     #[serde(default)]
     pub build_s: f64,
+    /// Takeover samples among the epoch's samples (DAgger, [`dagger`]).
+    #[serde(default)]
+    pub takeovers: usize,
 }
 
 /// Validation means (eval mode).
@@ -549,6 +552,7 @@ impl Trainer {
             samples_per_s: data.len() as f64 / start.elapsed().as_secs_f64(),
             samples: data.len(),
             build_s: 0.0,
+            takeovers: 0,
         };
         self.state.epochs_done += 1;
         Ok(stats)
