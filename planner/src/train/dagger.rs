@@ -20,11 +20,11 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use gapsim_env::scenario::generate::{expert_takeover, mix, suite_jobs, TakeoverLog, MAX_PER_TYPE};
+use gapsim_env::scenario::generate::{expert_takeover, mix, TakeoverLog, MAX_PER_TYPE};
 use gapsim_env::scenario::{Scenario, ScenarioType};
 use gapsim_env::state::EgoState;
 
-use super::stream::{clear_of, STREAM_SUITE};
+use super::stream::epoch_jobs;
 use super::Dataset;
 use crate::error::PlannerError;
 use crate::features::{FeatureBuilder, FeatureConfig, SceneFeatures};
@@ -86,21 +86,15 @@ impl DaggerConfig {
     }
 }
 
-/// The (type, seed) pairs DAgger drives in epoch `epoch` of a run with `seed`.
+/// The (type, seed) pairs DAgger drives in epoch `epoch` of a run with `seed`: those of
+/// the stream with a seed of their own.
 pub fn dagger_jobs(
     seed: u64,
     epoch: usize,
     per_type: usize,
     reserved: &HashSet<u64>,
 ) -> Vec<(ScenarioType, u64)> {
-    clear_of(
-        suite_jobs(
-            STREAM_SUITE,
-            mix(mix(seed, DAGGER_STREAM), epoch as u64),
-            per_type,
-        ),
-        reserved,
-    )
+    epoch_jobs(mix(seed, DAGGER_STREAM), epoch, per_type, reserved)
 }
 
 /// The takeover samples of one closed-loop drive.

@@ -89,7 +89,7 @@ pub fn reserved_seeds() -> HashSet<u64> {
 }
 
 /// `jobs` with every reserved seed replaced by the first derived seed that is not.
-pub(super) fn clear_of(
+fn clear_of(
     mut jobs: Vec<(ScenarioType, u64)>,
     reserved: &HashSet<u64>,
 ) -> Vec<(ScenarioType, u64)> {
