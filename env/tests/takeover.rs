@@ -4,7 +4,7 @@
 //! back into it.
 
 use gapsim_env::geometry::wrap_angle;
-use gapsim_env::scenario::generate::{expert_takeover, generate, TakeoverLog};
+use gapsim_env::scenario::generate::{expert_takeover, generate, Contact, TakeoverLog};
 use gapsim_env::scenario::{Scenario, ScenarioType};
 use gapsim_env::state::EgoState;
 
@@ -135,7 +135,14 @@ fn a_takeover_inside_another_car_gives_no_label() {
     now.y = st.y - d * st.heading.sin();
     now.heading = st.heading;
     match expert_takeover(&s, FRAME, &[now], HORIZON).unwrap() {
-        TakeoverLog::Unclean(reason) => assert!(reason.contains("touches agent"), "{reason} ({i})"),
+        TakeoverLog::Unclean(contact) => assert_eq!(
+            contact,
+            Contact::Agent {
+                id: a.id,
+                frame: FRAME + 1
+            },
+            "{contact}"
+        ),
         TakeoverLog::Clean(_) => panic!("a takeover inside agent {i} was called clean"),
     }
 }

@@ -306,8 +306,8 @@ fn learning_curve(history: &[(EpochStats, Option<EvalStats>)], out: &Path) -> Re
 struct DaggerEpoch {
     drives: usize,
     failed: usize,
-    samples: usize,
-    unclean: usize,
+    /// The counts (its samples moved into the epoch's data).
+    takeovers: Takeovers,
     replaced: usize,
     seconds: f64,
 }
@@ -360,15 +360,18 @@ fn dagger_epoch(
         .filter_map(|(s, d)| d.as_ref().ok().map(|(first, ego)| (s, *first, ego)))
         .map(|(s, first, ego)| takeover_samples(s, first, ego, dagger.every, &config.features))
         .collect::<Result<_, _>>()?;
-    let unclean = takeovers.iter().map(|t| t.unclean).sum();
-    let samples: Vec<_> = takeovers.into_iter().flat_map(|t| t.samples).collect();
-    let n = samples.len();
-    let replaced = data.replace_some(samples, &mut replace_rng(config.seed, epoch));
+    let mut all = Takeovers::default();
+    for t in takeovers {
+        all.merge(t);
+    }
+    let replaced = data.replace_some(
+        std::mem::take(&mut all.samples),
+        &mut replace_rng(config.seed, epoch),
+    );
     Ok(DaggerEpoch {
         drives: scenarios.len(),
         failed,
-        samples: n,
-        unclean,
+        takeovers: all,
         replaced,
         seconds: start.elapsed().as_secs_f64(),
     })
@@ -561,14 +564,18 @@ pub fn train_planner(args: TrainPlannerArgs) -> Result<ExitCode> {
         if let (Some(d), Some(e)) = (&config.dagger, streamed.as_mut()) {
             if epoch >= d.from_epoch {
                 let done = dagger_epoch(&ckpt, &config, d, epoch, &mut e.data)?;
+                let t = &done.takeovers;
                 println!(
-                    "epoch {}: DAgger drove {} scenarios ({} failed) in {:.0} s: {} takeover samples ({} unclean takeovers left out) in the place of {} of the epoch's {} samples",
+                    "epoch {}: DAgger drove {} scenarios ({} failed) in {:.0} s: {} takeover samples ({} unclean takeovers left out: {} touching an agent, {} off the drivable area, {} of them already at the takeover) in the place of {} of the epoch's {} samples",
                     epoch + 1,
                     done.drives,
                     done.failed,
                     done.seconds,
-                    done.samples,
-                    done.unclean,
+                    done.replaced,
+                    t.unclean(),
+                    t.unclean_agent,
+                    t.unclean_off_road,
+                    t.unclean_at_once,
                     done.replaced,
                     e.data.len()
                 );

@@ -26,7 +26,7 @@ fn a_drive_along_the_log_gives_the_log_s_samples_with_the_expert_s_future() {
     let drive = log_drive(&s);
     let t = takeover_samples(&s, s.history_frames, &drive, 40, &features).unwrap();
     // iterations 40, 80, 120 (150 + the 80 frames of future fit the log)
-    assert_eq!((t.samples.len(), t.unclean), (3, 0));
+    assert_eq!((t.samples.len(), t.unclean()), (3, 0));
     let mut builder = FeatureBuilder::new(&s, features.clone()).unwrap();
     for (j, sample) in t.samples.iter().enumerate() {
         let frame = s.history_frames + 40 * (j + 1);
@@ -62,7 +62,7 @@ fn a_drive_that_drifted_right_is_taught_to_steer_back_left() {
         e.y -= off * cos;
     }
     let t = takeover_samples(&s, s.history_frames, &drive[..=40], 40, &features).unwrap();
-    assert_eq!((t.samples.len(), t.unclean), (1, 0));
+    assert_eq!((t.samples.len(), t.unclean()), (1, 0));
     let sample = &t.samples[0];
     // the sample's frame is the drifted state: the log's pose 1 m to its left
     let mut builder = FeatureBuilder::new(&s, features).unwrap();

@@ -20,7 +20,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use gapsim_env::scenario::generate::{expert_takeover, mix, TakeoverLog, MAX_PER_TYPE};
+use gapsim_env::scenario::generate::{expert_takeover, mix, Contact, TakeoverLog, MAX_PER_TYPE};
 use gapsim_env::scenario::{Scenario, ScenarioType};
 use gapsim_env::state::EgoState;
 
@@ -102,8 +102,28 @@ pub fn dagger_jobs(
 pub struct Takeovers {
     /// The samples.
     pub samples: Vec<SceneFeatures>,
-    /// Takeovers whose expert continuation was not clean (no sample).
-    pub unclean: usize,
+    /// Takeovers whose expert continuation touched an agent (no sample).
+    pub unclean_agent: usize,
+    /// Takeovers whose expert continuation left the drivable area (no sample).
+    pub unclean_off_road: usize,
+    /// Of the unclean ones, those whose contact is already at the first frame after the
+    /// takeover: the drive's state itself was in it.
+    pub unclean_at_once: usize,
+}
+
+impl Takeovers {
+    /// All unclean takeovers.
+    pub fn unclean(&self) -> usize {
+        self.unclean_agent + self.unclean_off_road
+    }
+
+    /// Adds `other`'s samples and counts.
+    pub fn merge(&mut self, other: Takeovers) {
+        self.samples.extend(other.samples);
+        self.unclean_agent += other.unclean_agent;
+        self.unclean_off_road += other.unclean_off_road;
+        self.unclean_at_once += other.unclean_at_once;
+    }
 }
 
 /// The takeover samples of `drive`, the ego states of a closed-loop run of `scenario` (one
@@ -136,7 +156,19 @@ pub fn takeover_samples(
             })?;
         match log {
             TakeoverLog::Clean(taken) => out.samples.push(builder.from_log(&taken, frame)?),
-            TakeoverLog::Unclean(_) => out.unclean += 1,
+            TakeoverLog::Unclean(contact) => {
+                let at = match contact {
+                    Contact::Agent { frame, .. } => {
+                        out.unclean_agent += 1;
+                        frame
+                    }
+                    Contact::OffRoad { frame } => {
+                        out.unclean_off_road += 1;
+                        frame
+                    }
+                };
+                out.unclean_at_once += usize::from(at == frame + 1);
+            }
         }
     }
     Ok(out)

@@ -75,8 +75,8 @@ pub fn mix(seed: u64, stream: u64) -> u64 {
 
 /// Why a generated log was rejected, or `None` if it is clean and of type `t`.
 pub fn rejection(s: &Scenario, t: ScenarioType) -> Option<String> {
-    if let Some(r) = contact(s, 0..s.ego.len()) {
-        return Some(r);
+    if let Some(c) = contact(s, 0..s.ego.len()) {
+        return Some(c.to_string());
     }
     if !crate::scenario::tag::matches(s, t) {
         return Some(format!("log does not meet the {} criteria", t.name()));
@@ -84,9 +84,37 @@ pub fn rejection(s: &Scenario, t: ScenarioType) -> Option<String> {
     None
 }
 
-/// The first contact of the logged ego over `frames`: an agent's box touched, or an ego
-/// corner 0.3 m or more off the drivable area.
-fn contact(s: &Scenario, frames: std::ops::Range<usize>) -> Option<String> {
+/// The logged ego's first contact: an agent's box touched, or an ego corner 0.3 m or more
+/// off the drivable area.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Contact {
+    /// The ego box touches agent `id`'s at `frame`.
+    Agent {
+        /// The agent's id.
+        id: u64,
+        /// The frame.
+        frame: usize,
+    },
+    /// An ego corner is off the drivable area at `frame`.
+    OffRoad {
+        /// The frame.
+        frame: usize,
+    },
+}
+
+impl std::fmt::Display for Contact {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Agent { id, frame } => write!(f, "expert touches agent {id} at frame {frame}"),
+            Self::OffRoad { frame } => {
+                write!(f, "expert corner off the drivable area at frame {frame}")
+            }
+        }
+    }
+}
+
+/// The first contact of the logged ego over `frames`.
+fn contact(s: &Scenario, frames: std::ops::Range<usize>) -> Option<Contact> {
     for f in frames {
         let e = &s.ego[f];
         let eb = ego_box(e);
@@ -101,12 +129,12 @@ fn contact(s: &Scenario, frames: std::ops::Range<usize>) -> Option<String> {
                 a.width,
             );
             if eb.intersects(&ab) {
-                return Some(format!("expert touches agent {} at frame {f}", a.id));
+                return Some(Contact::Agent { id: a.id, frame: f });
             }
         }
         for c in eb.corners() {
             if s.map.distance_outside_drivable(c, 1.0) >= 0.3 {
-                return Some(format!("expert corner off the drivable area at frame {f}"));
+                return Some(Contact::OffRoad { frame: f });
             }
         }
     }
@@ -242,7 +270,7 @@ pub enum TakeoverLog {
     /// The log with the expert's continuation.
     Clean(Box<Scenario>),
     /// The continuation's first contact (no label from it).
-    Unclean(String),
+    Unclean(Contact),
 }
 
 /// A scenario the expert cannot take over.
