@@ -331,6 +331,7 @@ fn dagger_epoch(
         .context("a PlanTF checkpoint plans batched")?;
     let tracker = TrackerSpec::parse("lqr")?;
     let model = VehicleModel::from_name("kinematic").context("kinematic model")?;
+    drop(tracker.build(&model)?);
     let bar = ProgressBar::new(scenarios.len() as u64);
     bar.set_style(
         ProgressStyle::with_template(&format!(
@@ -347,7 +348,7 @@ fn dagger_epoch(
         &|| {
             tracker
                 .build(&model)
-                .expect("LQR builds for the kinematic model")
+                .expect("LQR was built once above for the same model")
         },
         &|_, h| (h.first_frame, h.ego.clone()),
         &|done, _| bar.set_position(done as u64),

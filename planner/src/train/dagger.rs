@@ -141,10 +141,9 @@ pub fn takeover_samples(
 ) -> Result<Takeovers, PlannerError> {
     let mut out = Takeovers::default();
     let mut builder = FeatureBuilder::new(scenario, features.clone())?;
-    let first = first_frame;
     let (history, future) = (features.history_steps, features.future_steps);
     for k in (every..drive.len()).step_by(every.max(1)) {
-        let frame = first + k;
+        let frame = first_frame + k;
         if frame + future >= scenario.frames() {
             break;
         }
