@@ -15,14 +15,13 @@ use gapsim_planner::features::PerturbationMode;
 use gapsim_planner::train::dagger::{
     dagger_jobs, replace_rng, takeover_samples, DaggerConfig, Takeovers,
 };
-use gapsim_planner::train::stream::{
-    generate_jobs, reserved_seeds, validation_jobs, EpochStream, StreamConfig,
-};
+use gapsim_planner::train::stream::{generate_jobs, validation_jobs, EpochStream, StreamConfig};
 use gapsim_planner::train::{
     split_scenarios, Dataset, EpochStats, EvalStats, TrainConfig, Trainer,
 };
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
+use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
@@ -308,22 +307,27 @@ struct DaggerEpoch {
     failed: usize,
     /// The counts (its samples moved into the epoch's data).
     takeovers: Takeovers,
+    /// The takeover samples made.
+    samples: usize,
+    /// How many of the epoch's samples they replaced (all of them unless they outnumber
+    /// the epoch's).
     replaced: usize,
     seconds: f64,
 }
 
 /// DAgger's part of `epoch`: the checkpoint at `ckpt` drives the epoch's DAgger scenarios
 /// behind LQR (non-reactive agents, batched), and the expert's takeovers replace as many
-/// of `data`'s samples.
+/// of `data`'s samples. `reserved` are the seeds never driven (the evaluation suites').
 fn dagger_epoch(
     ckpt: &Path,
     config: &TrainConfig,
     dagger: &DaggerConfig,
     epoch: usize,
+    reserved: &HashSet<u64>,
     data: &mut Dataset,
 ) -> Result<DaggerEpoch> {
     let start = Instant::now();
-    let jobs = dagger_jobs(config.seed, epoch, dagger.per_type, &reserved_seeds());
+    let jobs = dagger_jobs(config.seed, epoch, dagger.per_type, reserved);
     let scenarios = generate_jobs(&jobs)?;
     let planner = PlannerSpec::parse(&format!("plantf:{}", ckpt.display()))?;
     let mut batched = planner
@@ -365,6 +369,7 @@ fn dagger_epoch(
     for t in takeovers {
         all.merge(t);
     }
+    let samples = all.samples.len();
     let replaced = data.replace_some(
         std::mem::take(&mut all.samples),
         &mut replace_rng(config.seed, epoch),
@@ -373,6 +378,7 @@ fn dagger_epoch(
         drives: scenarios.len(),
         failed,
         takeovers: all,
+        samples,
         replaced,
         seconds: start.elapsed().as_secs_f64(),
     })
@@ -517,7 +523,7 @@ pub fn train_planner(args: TrainPlannerArgs) -> Result<ExitCode> {
                 generate_jobs(&validation_jobs(
                     config.seed,
                     args.eval_per_type.min(sc.val_per_type),
-                    &reserved_seeds(),
+                    stream.reserved(),
                 ))?
             } else {
                 Vec::new()
@@ -561,10 +567,10 @@ pub fn train_planner(args: TrainPlannerArgs) -> Result<ExitCode> {
             Some(st) => Some(st.take(epoch, !last && args.stop_after != Some(this_run + 1))?),
             None => None,
         };
-        let mut takeovers = 0;
-        if let (Some(d), Some(e)) = (&config.dagger, streamed.as_mut()) {
+        let mut replaced = 0;
+        if let (Some(d), Some(e), Some(st)) = (&config.dagger, streamed.as_mut(), stream.as_ref()) {
             if epoch >= d.from_epoch {
-                let done = dagger_epoch(&ckpt, &config, d, epoch, &mut e.data)?;
+                let done = dagger_epoch(&ckpt, &config, d, epoch, st.reserved(), &mut e.data)?;
                 let t = &done.takeovers;
                 println!(
                     "epoch {}: DAgger drove {} scenarios ({} failed) in {:.0} s: {} takeover samples ({} unclean takeovers left out: {} touching an agent, {} off the drivable area, {} of them already at the takeover) in the place of {} of the epoch's {} samples",
@@ -572,7 +578,7 @@ pub fn train_planner(args: TrainPlannerArgs) -> Result<ExitCode> {
                     done.drives,
                     done.failed,
                     done.seconds,
-                    done.replaced,
+                    done.samples,
                     t.unclean(),
                     t.unclean_agent,
                     t.unclean_off_road,
@@ -580,7 +586,7 @@ pub fn train_planner(args: TrainPlannerArgs) -> Result<ExitCode> {
                     done.replaced,
                     e.data.len()
                 );
-                takeovers = done.replaced;
+                replaced = done.replaced;
             }
         }
         let train: &Dataset = match (&streamed, &mut fixed) {
@@ -605,7 +611,7 @@ pub fn train_planner(args: TrainPlannerArgs) -> Result<ExitCode> {
         })?;
         bar.finish_and_clear();
         stats.build_s = streamed.as_ref().map_or(0.0, |e| e.build_s);
-        stats.takeovers = takeovers;
+        stats.takeovers = replaced;
         let eval = if val.is_empty() {
             None
         } else {

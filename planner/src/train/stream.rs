@@ -185,6 +185,11 @@ impl EpochStream {
         })
     }
 
+    /// The seeds this stream never draws (the evaluation suites', [`reserved_seeds`]).
+    pub fn reserved(&self) -> &HashSet<u64> {
+        &self.reserved
+    }
+
     /// The validation samples (built now, on the stream's pool).
     pub fn validation(&self) -> Result<Dataset, PlannerError> {
         let jobs = validation_jobs(self.seed, self.config.val_per_type, &self.reserved);
