@@ -5,7 +5,8 @@
     python scripts/plot_learning_curves.py OUT.png LABEL=RUN_DIR [LABEL=RUN_DIR ...]
 
 RUN_DIR holds the run's log.csv (columns samples, val_min_ade, val_nr_cls; epochs without
-a closed-loop evaluation leave val_nr_cls empty).
+a closed-loop evaluation leave val_nr_cls empty). The closed-loop panel is drawn only when
+some run has a closed-loop evaluation (`train-planner --eval-every N`).
 """
 
 import csv
@@ -30,19 +31,27 @@ def main() -> None:
     if len(sys.argv) < 3:
         sys.exit(__doc__)
     out = Path(sys.argv[1])
-    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4))
+    runs = []
     for spec in sys.argv[2:]:
         label, sep, run = spec.partition("=")
         if not sep:
             sys.exit(f"{spec}: expected LABEL=RUN_DIR")
-        ade, cls = read(Path(run))
+        runs.append((label, *read(Path(run))))
+    closed_loop = any(cls for _, _, cls in runs)
+    fig, axes = plt.subplots(1, 2 if closed_loop else 1, figsize=(11 if closed_loop else 6, 4),
+                             squeeze=False)
+    a = axes[0][0]
+    for label, ade, cls in runs:
         a.plot([s for s, _ in ade], [v for _, v in ade], marker="o", label=label)
-        b.plot([s for s, _ in cls], [v for _, v in cls], marker="o", label=label)
     a.set(xlabel="training samples seen", ylabel="validation minADE [m]", yscale="log",
           title="open loop: validation minADE")
-    b.set(xlabel="training samples seen", ylabel="NR-CLS behind LQR",
-          title="closed loop: NR-CLS on validation scenarios", ylim=(0, 100))
-    for ax in (a, b):
+    if closed_loop:
+        b = axes[0][1]
+        for label, _, cls in runs:
+            b.plot([s for s, _ in cls], [v for _, v in cls], marker="o", label=label)
+        b.set(xlabel="training samples seen", ylabel="NR-CLS behind LQR",
+              title="closed loop: NR-CLS on validation scenarios", ylim=(0, 100))
+    for ax in axes[0]:
         ax.grid(True, alpha=0.3)
         ax.legend()
     fig.tight_layout()
