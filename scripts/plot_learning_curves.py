@@ -40,18 +40,19 @@ def main() -> None:
     closed_loop = any(cls for _, _, cls in runs)
     fig, axes = plt.subplots(1, 2 if closed_loop else 1, figsize=(11 if closed_loop else 6, 4),
                              squeeze=False)
-    a = axes[0][0]
-    for label, ade, cls in runs:
+    axes = axes[0]
+    a = axes[0]
+    for label, ade, _ in runs:
         a.plot([s for s, _ in ade], [v for _, v in ade], marker="o", label=label)
     a.set(xlabel="training samples seen", ylabel="validation minADE [m]", yscale="log",
           title="open loop: validation minADE")
     if closed_loop:
-        b = axes[0][1]
+        b = axes[1]
         for label, _, cls in runs:
             b.plot([s for s, _ in cls], [v for _, v in cls], marker="o", label=label)
         b.set(xlabel="training samples seen", ylabel="NR-CLS behind LQR",
               title="closed loop: NR-CLS on validation scenarios", ylim=(0, 100))
-    for ax in axes[0]:
+    for ax in axes:
         ax.grid(True, alpha=0.3)
         ax.legend()
     fig.tight_layout()
