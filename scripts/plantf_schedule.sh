@@ -1,0 +1,72 @@
+#!/usr/bin/env bash
+# A longer schedule for the streamed small preset (docs/plantf.md, "A longer schedule"):
+# trains `gapsim train-planner --stream --epochs E` (out/plantf/stream-eE-sS) for each seed
+# given, drives each behind LQR on synth-test14-random and -hard among log agents and IDM
+# agents (and behind perfect tracking on -random), and collects the runs into
+# docs/results/plantf_closed_loop.csv (planner plantf-small-stream-eE) and each training's
+# log into docs/results/plantf_stream_eE_sS_log.csv. E comes from EPOCHS (default 16);
+# the 8-epoch runs of "Results: streamed training" are the comparison.
+#
+#     EPOCHS=16 bash scripts/plantf_schedule.sh train 0   # the training(s), side by side
+#     EPOCHS=16 bash scripts/plantf_schedule.sh eval 0    # the closed-loop runs, then collect
+#
+# TORCH_THREADS (default 1) sets --torch-threads of each training: 2 for one run alone on
+# this 2-core machine. Finished trainings and runs are skipped, so every step resumes
+# where it stopped.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+GAPSIM=${GAPSIM:-target/release/gapsim}
+EPOCHS=${EPOCHS:-16}
+TORCH_THREADS=${TORCH_THREADS:-1}
+OUT=out/plantf
+SUITES=data/suites
+ARM=stream-e$EPOCHS
+LABEL=plantf-small-$ARM
+step=${1:?usage: plantf_schedule.sh train|eval SEED...}
+shift
+[ $# -gt 0 ] || { echo "plantf_schedule.sh: give at least one seed" >&2; exit 2; }
+
+train() {
+  local pids=() s dir resume
+  for s in "$@"; do
+    dir=$OUT/$ARM-s$s
+    if [ -f "$dir/log.csv" ] && [ "$(($(wc -l < "$dir/log.csv") - 1))" -ge "$EPOCHS" ]; then
+      continue
+    fi
+    resume=()
+    [ -f "$dir/checkpoint.safetensors" ] && resume=(--resume)
+    "$GAPSIM" train-planner --stream --epochs "$EPOCHS" --eval-every 4 --seed "$s" \
+      --torch-threads "$TORCH_THREADS" --stream-threads 1 --out "$dir" "${resume[@]}" \
+      >> "$OUT/$ARM-s$s.log" 2>&1 &
+    pids+=($!)
+  done
+  for p in "${pids[@]}"; do wait "$p"; done
+}
+
+evaluate() {
+  local specs=() s ckpt e suite file dir
+  for s in "$@"; do
+    ckpt=$OUT/$ARM-s$s/checkpoint.safetensors
+    e=$OUT/eval-$ARM/s$s
+    for run in lqr-random lqr-hard lqr-random-rcls lqr-hard-rcls perfect-random; do
+      suite=${run#*-}
+      suite=${suite%-rcls}
+      file=$SUITES/synth-test14-$suite-seed0-n20.bin
+      local args=(--suite "$file" --tracker "${run%%-*}")
+      [ "${run%-rcls}" = "$run" ] || args+=(--agents idm)
+      dir=$e-$run
+      [ -f "$dir/summary.json" ] \
+        || "$GAPSIM" simulate --planner "plantf:$ckpt" "${args[@]}" --torch-threads 1 \
+          --out "$dir" > /dev/null
+      specs+=("$dir:$LABEL:$s")
+    done
+    cp "$OUT/$ARM-s$s/log.csv" "docs/results/plantf_stream_e${EPOCHS}_s${s}_log.csv"
+  done
+  python3 scripts/collect_closed_loop.py docs/results/plantf_closed_loop.csv "${specs[@]}"
+}
+
+case $step in
+  train) train "$@" ;;
+  eval) evaluate "$@" ;;
+  *) echo "plantf_schedule.sh: unknown step '$step' (train or eval)" >&2; exit 2 ;;
+esac
