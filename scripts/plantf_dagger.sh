@@ -17,6 +17,7 @@
 # Finished trainings and runs are skipped, so every step resumes where it stopped.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+. scripts/plantf_eval.sh
 GAPSIM=${GAPSIM:-target/release/gapsim}
 OUT=out/plantf
 SUITES=data/suites
@@ -46,25 +47,7 @@ train() {
 }
 
 evaluate() {
-  local specs=() s ckpt e suite file dir
-  for s in "$@"; do
-    ckpt=$OUT/$ARM-s$s/checkpoint.safetensors
-    e=$OUT/eval-$ARM/s$s
-    for run in lqr-random lqr-hard lqr-random-rcls lqr-hard-rcls perfect-random; do
-      suite=${run#*-}
-      suite=${suite%-rcls}
-      file=$SUITES/synth-test14-$suite-seed0-n20.bin
-      local args=(--suite "$file" --tracker "${run%%-*}")
-      [ "${run%-rcls}" = "$run" ] || args+=(--agents idm)
-      dir=$e-$run
-      [ -f "$dir/summary.json" ] \
-        || "$GAPSIM" simulate --planner "plantf:$ckpt" "${args[@]}" --torch-threads 1 \
-          --out "$dir" > /dev/null
-      specs+=("$dir:$LABEL:$s")
-    done
-    cp "$OUT/$ARM-s$s/log.csv" "docs/results/plantf_${ARM}_s${s}_log.csv"
-  done
-  python3 scripts/collect_closed_loop.py docs/results/plantf_closed_loop.csv "${specs[@]}"
+  evaluate_streamed "$ARM" "$LABEL" "plantf_$ARM" "$@"
 }
 
 case $step in
