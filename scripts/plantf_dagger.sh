@@ -31,19 +31,8 @@ LABEL=plantf-small-stream-$ARM
 [ $# -gt 0 ] || { echo "plantf_dagger.sh: give at least one seed" >&2; exit 2; }
 
 train() {
-  local pids=() s dir resume
-  for s in "$@"; do
-    dir=$OUT/$ARM-s$s
-    if [ -f "$dir/log.csv" ] && [ "$(($(wc -l < "$dir/log.csv") - 1))" -ge 8 ]; then
-      continue
-    fi
-    resume=()
-    [ -f "$dir/checkpoint.safetensors" ] && resume=(--resume)
-    "$GAPSIM" train-planner --stream "${FLAGS[@]}" --seed "$s" --torch-threads 1 \
-      --stream-threads 1 --out "$dir" "${resume[@]}" >> "$OUT/$ARM-s$s.log" 2>&1 &
-    pids+=($!)
-  done
-  for p in "${pids[@]}"; do wait "$p"; done
+  TRAIN_FLAGS=("${FLAGS[@]}")
+  train_streamed "$ARM" 8 1 "$@"
 }
 
 evaluate() {

@@ -1,5 +1,29 @@
-# Sourced by scripts/plantf_dagger.sh and scripts/plantf_schedule.sh: the closed-loop runs
-# of a streamed PlanTF training and their collection.
+# Sourced by scripts/plantf_dagger.sh and scripts/plantf_schedule.sh: streamed PlanTF
+# trainings side by side, their closed-loop runs and their collection.
+#
+#     train_streamed ARM EPOCHS TORCH_THREADS SEED...
+#
+# Trains `gapsim train-planner --stream "${TRAIN_FLAGS[@]}" --seed S` into out/plantf/ARM-sS
+# for each seed at once (log out/plantf/ARM-sS.log), resuming a stopped run and skipping a
+# run whose log.csv has EPOCHS epochs.
+train_streamed() {
+  local arm=$1 epochs=$2 threads=$3
+  shift 3
+  local pids=() s dir resume
+  for s in "$@"; do
+    dir=$OUT/$arm-s$s
+    if [ -f "$dir/log.csv" ] && [ "$(($(wc -l < "$dir/log.csv") - 1))" -ge "$epochs" ]; then
+      continue
+    fi
+    resume=()
+    [ -f "$dir/checkpoint.safetensors" ] && resume=(--resume)
+    "$GAPSIM" train-planner --stream "${TRAIN_FLAGS[@]}" --seed "$s" --torch-threads "$threads" \
+      --stream-threads 1 --out "$dir" "${resume[@]}" >> "$OUT/$arm-s$s.log" 2>&1 &
+    pids+=($!)
+  done
+  for p in "${pids[@]}"; do wait "$p"; done
+}
+
 #
 #     evaluate_streamed ARM LABEL LOG_PREFIX SEED...
 #

@@ -28,20 +28,8 @@ shift
 [ $# -gt 0 ] || { echo "plantf_schedule.sh: give at least one seed" >&2; exit 2; }
 
 train() {
-  local pids=() s dir resume
-  for s in "$@"; do
-    dir=$OUT/$ARM-s$s
-    if [ -f "$dir/log.csv" ] && [ "$(($(wc -l < "$dir/log.csv") - 1))" -ge "$EPOCHS" ]; then
-      continue
-    fi
-    resume=()
-    [ -f "$dir/checkpoint.safetensors" ] && resume=(--resume)
-    "$GAPSIM" train-planner --stream --epochs "$EPOCHS" --eval-every 4 --seed "$s" \
-      --torch-threads "$TORCH_THREADS" --stream-threads 1 --out "$dir" "${resume[@]}" \
-      >> "$OUT/$ARM-s$s.log" 2>&1 &
-    pids+=($!)
-  done
-  for p in "${pids[@]}"; do wait "$p"; done
+  TRAIN_FLAGS=(--epochs "$EPOCHS" --eval-every 4)
+  train_streamed "$ARM" "$EPOCHS" "$TORCH_THREADS" "$@"
 }
 
 evaluate() {
