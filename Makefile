@@ -35,7 +35,11 @@ build: venv
 DEMO_OUT := $(CURDIR)/out/demo
 SUITE := $(CURDIR)/data/suites/synth-test14-random-seed0-n20.bin
 ADAPTER := $(DEMO_OUT)/adapter
-PLANTF := $(DEMO_OUT)/plantf
+PLANTF := $(DEMO_OUT)/plantf-stream
+# PlanTF's training: the small network on fresh scenarios every epoch, 16 epochs, a closed-loop
+# validation every 4 (docs/plantf.md "Results: a longer schedule": 69.22 +- 5.36 NR-CLS behind
+# LQR over 3 seeds, against 57.46 +- 1.00 for 8 epochs; about an hour on 2 cores)
+PLANTF_TRAIN := --stream --epochs 16 --eval-every 4 --stream-threads 1
 
 demo: build
 	@echo "== gapsim demo 1/8: nuPlan tracker conformance ($(SHARED)/conformance) =="
@@ -65,11 +69,11 @@ demo: build
 	@echo "== gapsim demo 6/8: the imitation-gap table (log replay + perfect / LQR / iLQR / RL adapter) =="
 	$(GAPSIM) imitation-gap --suites synth-test14-random,synth-test14-hard \
 	  --adapter $(ADAPTER)/checkpoint.safetensors --no-dynamic --out $(DEMO_OUT)/imitation-gap
-	@echo "== gapsim demo 7/8: PlanTF in tch: conformance with the original network, imitation training (small preset; resumes) =="
+	@echo "== gapsim demo 7/8: PlanTF in tch: conformance with the original network, imitation training (small network, 16 epochs of streamed scenarios; resumes) =="
 	$(GAPSIM) plantf-conformance $(SHARED)/plantf_conformance | tail -n 3
 	@if [ -f $(PLANTF)/checkpoint.safetensors ]; then \
-	  $(GAPSIM) train-planner --out $(PLANTF) --resume; \
-	else $(GAPSIM) train-planner --out $(PLANTF); fi
+	  $(GAPSIM) train-planner $(PLANTF_TRAIN) --out $(PLANTF) --resume; \
+	else $(GAPSIM) train-planner $(PLANTF_TRAIN) --out $(PLANTF); fi
 	@echo "== gapsim demo 8/8: PlanTF in closed loop behind LQR (synth-test14-random, NR-CLS) =="
 	$(GAPSIM) simulate --suite $(SUITE) --planner plantf:$(PLANTF)/checkpoint.safetensors --tracker lqr \
 	  --out $(DEMO_OUT)/nr-cls-plantf-lqr

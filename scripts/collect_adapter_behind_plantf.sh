@@ -4,7 +4,8 @@
 # The runs: `gapsim simulate --suite data/suites/synth-test14-random-seed0-n20.bin
 # [--planner plantf:out/plantf/refine20-s2/checkpoint.safetensors] --tracker T
 # [--agents idm] --torch-threads 1 --out out/plantf/eval17/NAME`; the hard-* runs on
-# data/suites/synth-test14-hard-seed0-n20.bin.
+# data/suites/synth-test14-hard-seed0-n20.bin. The runs behind the later checkpoint
+# out/plantf/stream-e16-s1 come from scripts/adapter_behind_plantf.sh (at the end).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 E=out/plantf/eval17
@@ -54,4 +55,17 @@ for s in 1 2 3; do add $E/dyn-s2-rexpert-dyn-s$s "$P-dynamic" $s rl:rexpert-dyn;
 add $E/dyn-hard-s2-lqr "$P-dynamic" - lqr
 add $E/dyn-hard-s2-ilqr "$P-dynamic" - ilqr
 for s in 1 2 3; do add $E/dyn-hard-s2-rexpert-dyn-s$s "$P-dynamic" $s rl:rexpert-dyn; done
+# behind out/plantf/stream-e16-s1 (`bash scripts/adapter_behind_plantf.sh`, which names
+# every run; among IDM agents the runs end in -rcls)
+N=out/plantf/eval17-stream-e16-s1
+Q=plantf-small-stream-e16-s1
+for suite in random hard; do
+  for r in "" -rcls; do
+    for t in lqr ilqr; do add $N/$t-$suite$r "$Q" - $t; done
+    for v in residual rexpert; do
+      for s in 1 2 3; do add $N/$v-s$s-$suite$r "$Q" $s rl:$v; done
+    done
+  done
+  add $N/perfect-$suite "$Q" - perfect
+done
 python3 scripts/collect_closed_loop.py docs/results/adapter_behind_plantf.csv "${specs[@]}"

@@ -1,0 +1,106 @@
+#!/usr/bin/env bash
+# The runs of docs/rl-adapter.md "Behind the frozen PlanTF" behind one PlanTF checkpoint
+# (PLANTF, default out/plantf/stream-e16-s1/checkpoint.safetensors, the best one trained
+# here: docs/plantf.md "Results: a longer schedule").
+#
+#     bash scripts/adapter_behind_plantf.sh baselines            # LQR / iLQR / perfect tracking
+#     bash scripts/adapter_behind_plantf.sh train VARIANT S...   # residual[-agents] behind log replay
+#     bash scripts/adapter_behind_plantf.sh finetune VARIANT S...  # rexpert[-agents] behind PlanTF
+#     bash scripts/adapter_behind_plantf.sh eval VARIANT S...    # drive both suites, NR and R
+#
+# VARIANT's env config is configs/adapter/VARIANT.json. `train` runs 3M env steps behind log
+# replay into out/adapter17/VARIANT-sS; `finetune` runs 250K steps behind PlanTF at replan
+# interval 5 from the log-replay variant without the `rexpert` prefix (rexpert from residual,
+# rexpert-agents from residual-agents) into out/adapter17/VARIANT-NAME-sS (NAME = the
+# checkpoint's folder name). A variant ending in -agents observes the 8 nearest agents and is
+# trained among IDM agents (--agents idm). Every closed-loop run goes to
+# out/plantf/eval17-NAME/RUN; finished trainings and runs are skipped, so each step resumes
+# where it stopped. `bash scripts/collect_adapter_behind_plantf.sh` then collects them.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+GAPSIM=${GAPSIM:-target/release/gapsim}
+PLANTF=${PLANTF:-out/plantf/stream-e16-s1/checkpoint.safetensors}
+NAME=$(basename "$(dirname "$PLANTF")")
+EVAL=out/plantf/eval17-$NAME
+ADAPTERS=out/adapter17
+SUITES=data/suites
+step=${1:?usage: adapter_behind_plantf.sh baselines|train|finetune|eval ...}
+shift
+
+# simulate RUN TRACKER SUITE [FLAGS...]: one closed-loop run behind PlanTF, skipped when done.
+simulate() {
+  local run=$1 tracker=$2 suite=$3
+  shift 3
+  [ -f "$EVAL/$run/summary.json" ] && return 0
+  "$GAPSIM" simulate --suite "$SUITES/synth-test14-$suite-seed0-n20.bin" \
+    --planner "plantf:$PLANTF" --tracker "$tracker" --torch-threads 1 "$@" \
+    --out "$EVAL/$run" > /dev/null
+}
+
+# all_runs PREFIX TRACKER: among log agents and IDM agents on both suites.
+all_runs() {
+  local prefix=$1 tracker=$2 suite
+  for suite in random hard; do
+    simulate "$prefix-$suite" "$tracker" "$suite"
+    simulate "$prefix-$suite-rcls" "$tracker" "$suite" --agents idm
+  done
+}
+
+# checkpoint VARIANT SEED: where the variant's training writes.
+checkpoint() {
+  case $1 in
+    rexpert*) echo "$ADAPTERS/$1-$NAME-s$2" ;;
+    *) echo "$ADAPTERS/$1-s$2" ;;
+  esac
+}
+
+# finished DIR STEPS: the training in DIR has its checkpoint after STEPS env steps (log.csv's
+# second column).
+finished() {
+  [ -f "$1/checkpoint.safetensors" ] && [ -f "$1/log.csv" ] \
+    && [ "$(tail -n 1 "$1/log.csv" | cut -d, -f2)" -ge "$2" ] 2> /dev/null
+}
+
+# variant_flags VARIANT: the env config, and IDM agents for an -agents variant.
+variant_flags() {
+  echo "--env configs/adapter/$1.json"
+  case $1 in *-agents) echo "--agents idm" ;; esac
+}
+
+case $step in
+  baselines)
+    all_runs lqr lqr
+    all_runs ilqr ilqr
+    simulate perfect-random perfect random
+    simulate perfect-hard perfect hard
+    ;;
+  train | finetune | eval)
+    variant=${1:?usage: adapter_behind_plantf.sh $step VARIANT SEED...}
+    shift
+    [ -f "configs/adapter/$variant.json" ] || { echo "no configs/adapter/$variant.json" >&2; exit 2; }
+    for s in "$@"; do
+      dir=$(checkpoint "$variant" "$s")
+      if [ "$step" = eval ]; then
+        all_runs "$variant-s$s" "rl:$dir/checkpoint.safetensors"
+        continue
+      fi
+      steps=3000000
+      [ "$step" = train ] || steps=250000
+      finished "$dir" "$steps" && continue
+      resume=()
+      [ -f "$dir/checkpoint.safetensors" ] && resume=(--resume)
+      if [ "$step" = train ]; then
+        # shellcheck disable=SC2046
+        "$GAPSIM" train-adapter --seed "$s" $(variant_flags "$variant") --steps "$steps" \
+          --out "$dir" "${resume[@]}"
+      else
+        # shellcheck disable=SC2046
+        "$GAPSIM" train-adapter --planner "plantf:$PLANTF" --replan-interval 5 \
+          $(variant_flags "$variant") \
+          --init-from "$(checkpoint "residual${variant#rexpert}" "$s")/checkpoint.safetensors" \
+          --num-envs 64 --steps "$steps" --seed "$s" --out "$dir" "${resume[@]}"
+      fi
+    done
+    ;;
+  *) echo "adapter_behind_plantf.sh: unknown step '$step'" >&2; exit 2 ;;
+esac
