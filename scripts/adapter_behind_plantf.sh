@@ -4,18 +4,17 @@
 # here: docs/plantf.md "Results: a longer schedule").
 #
 #     bash scripts/adapter_behind_plantf.sh baselines            # LQR / iLQR / perfect tracking
-#     bash scripts/adapter_behind_plantf.sh train VARIANT S...   # residual[-agents] behind log replay
-#     bash scripts/adapter_behind_plantf.sh finetune VARIANT S...  # rexpert[-agents] behind PlanTF
+#     bash scripts/adapter_behind_plantf.sh train residual S...  # behind log replay
+#     bash scripts/adapter_behind_plantf.sh finetune VARIANT S...  # rexpert[-scratch] behind PlanTF
 #     bash scripts/adapter_behind_plantf.sh eval VARIANT S...    # drive both suites, NR and R
 #
-# VARIANT's env config is configs/adapter/VARIANT.json. `train` runs 3M env steps behind log
-# replay into out/adapter17/VARIANT-sS; `finetune` runs 250K steps behind PlanTF at replan
-# interval 5 from the log-replay variant without the `rexpert` prefix (rexpert from residual,
-# rexpert-agents from residual-agents) into out/adapter17/VARIANT-NAME-sS (NAME = the
-# checkpoint's folder name). A variant ending in -agents observes the 8 nearest agents and is
-# trained among IDM agents (--agents idm). Every closed-loop run goes to
-# out/plantf/eval17-NAME/RUN; finished trainings and runs are skipped, so each step resumes
-# where it stopped. `bash scripts/collect_adapter_behind_plantf.sh` then collects them.
+# VARIANT's env config is configs/adapter/VARIANT.json (without a -scratch suffix). `train`
+# runs 3M env steps behind log replay into out/adapter17/VARIANT-sS; `finetune` runs behind
+# PlanTF at replan interval 5 into out/adapter17/VARIANT-NAME-sS (NAME = the checkpoint's
+# folder name): 250K steps from residual-sS, or with a -scratch suffix 500K steps from a
+# fresh policy (a residual policy's mean action starts near 0: LQR's driving). Every
+# closed-loop run goes to out/plantf/eval17-NAME/RUN; finished trainings and runs are
+# skipped, so each step resumes where it stopped. `bash scripts/collect_adapter_behind_plantf.sh` then collects them.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 GAPSIM=${GAPSIM:-target/release/gapsim}
@@ -61,12 +60,6 @@ finished() {
     && [ "$(tail -n 1 "$1/log.csv" | cut -d, -f2)" -ge "$2" ] 2> /dev/null
 }
 
-# variant_flags VARIANT: the env config, and IDM agents for an -agents variant.
-variant_flags() {
-  echo "--env configs/adapter/$1.json"
-  case $1 in *-agents) echo "--agents idm" ;; esac
-}
-
 case $step in
   baselines)
     all_runs lqr lqr
@@ -77,7 +70,8 @@ case $step in
   train | finetune | eval)
     variant=${1:?usage: adapter_behind_plantf.sh $step VARIANT SEED...}
     shift
-    [ -f "configs/adapter/$variant.json" ] || { echo "no configs/adapter/$variant.json" >&2; exit 2; }
+    config=configs/adapter/${variant%-scratch}.json
+    [ -f "$config" ] || { echo "no $config" >&2; exit 2; }
     for s in "$@"; do
       dir=$(checkpoint "$variant" "$s")
       if [ "$step" = eval ]; then
@@ -85,19 +79,23 @@ case $step in
         continue
       fi
       steps=3000000
-      [ "$step" = train ] || steps=250000
+      init=()
+      if [ "$step" = finetune ]; then
+        steps=500000
+        if [ "${variant%-scratch}" = "$variant" ]; then
+          steps=250000
+          init=(--init-from "$(checkpoint residual "$s")/checkpoint.safetensors")
+        fi
+      fi
       finished "$dir" "$steps" && continue
       resume=()
       [ -f "$dir/checkpoint.safetensors" ] && resume=(--resume)
       if [ "$step" = train ]; then
-        # shellcheck disable=SC2046
-        "$GAPSIM" train-adapter --seed "$s" $(variant_flags "$variant") --steps "$steps" \
+        "$GAPSIM" train-adapter --seed "$s" --env "$config" --steps "$steps" \
           --out "$dir" "${resume[@]}"
       else
-        # shellcheck disable=SC2046
         "$GAPSIM" train-adapter --planner "plantf:$PLANTF" --replan-interval 5 \
-          $(variant_flags "$variant") \
-          --init-from "$(checkpoint "residual${variant#rexpert}" "$s")/checkpoint.safetensors" \
+          --env "$config" "${init[@]}" \
           --num-envs 64 --steps "$steps" --seed "$s" --out "$dir" "${resume[@]}"
       fi
     done

@@ -958,3 +958,38 @@ fn clean_targets_pay_the_plans_before_their_noise() {
         sum(&plain)
     );
 }
+
+/// The env configs committed in configs/adapter (the adapter variants of docs/rl-adapter.md,
+/// read by `gapsim train-adapter --env`) are valid env configs that hold what their names
+/// say: both are residual policies on LQR observing LQR's command and the previous plan;
+/// `rexpert` is paid for the expert's path (no plan noise), `residual` for the plans' over
+/// 10 steps with PlanTF-sized plan noise.
+#[test]
+fn committed_adapter_configs_are_valid_and_hold_their_variant() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/adapter");
+    let mut names = Vec::new();
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let config: EnvConfig = serde_json::from_str(&text)
+            .unwrap_or_else(|e| panic!("{}: not an env config: {e}", path.display()));
+        config
+            .validate()
+            .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let name = path.file_stem().unwrap().to_string_lossy().into_owned();
+        assert!(config.action.residual_lqr, "{name}");
+        assert_eq!(config.action.accel_scale, 1.0, "{name}");
+        assert_eq!(config.action.steering_rate_scale, 0.2, "{name}");
+        assert!(config.observation.lqr_command, "{name}");
+        assert!(config.observation.previous_plan, "{name}");
+        let expert = name == "rexpert";
+        let target = config.reward.tracking_target;
+        assert_eq!(target == TrackingTarget::Expert, expert, "{name}");
+        assert_eq!(config.plan_noise.is_some(), !expert, "{name}");
+        let horizon = if expert { 1 } else { 10 };
+        assert_eq!(config.reward.tracking_horizon, horizon, "{name}");
+        names.push(name);
+    }
+    names.sort();
+    assert_eq!(names, ["residual", "rexpert"]);
+}
