@@ -62,7 +62,7 @@ Q=plantf-small-stream-e16-s1
 for suite in random hard; do
   for r in "" -rcls; do
     for t in lqr ilqr; do add $N/$t-$suite$r "$Q" - $t; done
-    for v in residual rexpert; do
+    for v in residual rexpert rexpert-scratch; do
       for s in 1 2 3; do add $N/$v-s$s-$suite$r "$Q" $s rl:$v; done
     done
   done
