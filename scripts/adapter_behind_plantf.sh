@@ -14,7 +14,9 @@
 # folder name): 250K steps from residual-sS, or with a -scratch suffix 500K steps from a
 # fresh policy (a residual policy's mean action starts near 0: LQR's driving). Every
 # closed-loop run goes to out/plantf/eval17-NAME/RUN; finished trainings and runs are
-# skipped, so each step resumes where it stopped. `bash scripts/collect_adapter_behind_plantf.sh` then collects them.
+# skipped, so each step resumes where it stopped (a resumed fine-tune passes the same
+# --init-from, which train-adapter's run.json records). `bash
+# scripts/collect_adapter_behind_plantf.sh` then collects them.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 GAPSIM=${GAPSIM:-target/release/gapsim}
