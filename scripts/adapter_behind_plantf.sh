@@ -5,8 +5,9 @@
 #
 #     bash scripts/adapter_behind_plantf.sh baselines            # LQR / iLQR / perfect tracking
 #     bash scripts/adapter_behind_plantf.sh train residual S...  # behind log replay
-#     bash scripts/adapter_behind_plantf.sh finetune VARIANT S...  # rexpert[-scratch] behind PlanTF
-#     bash scripts/adapter_behind_plantf.sh eval VARIANT S...    # drive both suites, NR and R
+#     bash scripts/adapter_behind_plantf.sh finetune VARIANT S...  # e.g. rexpert[-scratch], behind PlanTF
+#     bash scripts/adapter_behind_plantf.sh eval VARIANT S...    # both suites, NR and R; log replay
+#     VEHICLE=dynamic bash scripts/adapter_behind_plantf.sh eval|baselines ...  # dynamic bicycle
 #
 # VARIANT's env config is configs/adapter/VARIANT.json (without a -scratch suffix). `train`
 # runs 3M env steps behind log replay into out/adapter17/VARIANT-sS; `finetune` runs behind
@@ -25,6 +26,9 @@ NAME=$(basename "$(dirname "$PLANTF")")
 EVAL=out/plantf/eval17-$NAME
 ADAPTERS=out/adapter17
 SUITES=data/suites
+# the vehicle model of every closed-loop run (a training's is its env config's); runs on the
+# dynamic bicycle are named RUN-dynamic
+VEHICLE=${VEHICLE:-kinematic}
 step=${1:?usage: adapter_behind_plantf.sh baselines|train|finetune|eval ...}
 shift
 
@@ -34,13 +38,22 @@ simulate() {
   shift 3
   [ -f "$EVAL/$run/summary.json" ] && return 0
   "$GAPSIM" simulate --suite "$SUITES/synth-test14-$suite-seed0-n20.bin" \
-    --planner "plantf:$PLANTF" --tracker "$tracker" --torch-threads 1 "$@" \
-    --out "$EVAL/$run" > /dev/null
+    --planner "plantf:$PLANTF" --tracker "$tracker" --vehicle-model "$VEHICLE" \
+    --torch-threads 1 "$@" --out "$EVAL/$run" > /dev/null
+}
+
+# log_replay RUN TRACKER SUITE: one closed-loop run behind log replay (the paper's
+# experiment, where an adapter must stay within 1 NR-CLS of perfect tracking).
+log_replay() {
+  [ -f "$EVAL/$1/summary.json" ] && return 0
+  "$GAPSIM" simulate --suite "$SUITES/synth-test14-$3-seed0-n20.bin" --tracker "$2" \
+    --vehicle-model "$VEHICLE" --torch-threads 1 --out "$EVAL/$1" > /dev/null
 }
 
 # all_runs PREFIX TRACKER: among log agents and IDM agents on both suites.
 all_runs() {
   local prefix=$1 tracker=$2 suite
+  [ "$VEHICLE" = kinematic ] || prefix=$prefix-$VEHICLE
   for suite in random hard; do
     simulate "$prefix-$suite" "$tracker" "$suite"
     simulate "$prefix-$suite-rcls" "$tracker" "$suite" --agents idm
@@ -50,8 +63,8 @@ all_runs() {
 # checkpoint VARIANT SEED: where the variant's training writes.
 checkpoint() {
   case $1 in
-    rexpert*) echo "$ADAPTERS/$1-$NAME-s$2" ;;
-    *) echo "$ADAPTERS/$1-s$2" ;;
+    residual) echo "$ADAPTERS/$1-s$2" ;;
+    *) echo "$ADAPTERS/$1-$NAME-s$2" ;;
   esac
 }
 
@@ -66,8 +79,10 @@ case $step in
   baselines)
     all_runs lqr lqr
     all_runs ilqr ilqr
-    simulate perfect-random perfect random
-    simulate perfect-hard perfect hard
+    if [ "$VEHICLE" = kinematic ]; then
+      simulate perfect-random perfect random
+      simulate perfect-hard perfect hard
+    fi
     ;;
   train | finetune | eval)
     variant=${1:?usage: adapter_behind_plantf.sh $step VARIANT SEED...}
@@ -78,6 +93,11 @@ case $step in
       dir=$(checkpoint "$variant" "$s")
       if [ "$step" = eval ]; then
         all_runs "$variant-s$s" "rl:$dir/checkpoint.safetensors"
+        if [ "$VEHICLE" = kinematic ]; then
+          for suite in random hard; do
+            log_replay "$variant-s$s-logreplay-$suite" "rl:$dir/checkpoint.safetensors" "$suite"
+          done
+        fi
         continue
       fi
       steps=3000000

@@ -961,9 +961,10 @@ fn clean_targets_pay_the_plans_before_their_noise() {
 
 /// The env configs committed in configs/adapter (the adapter variants of docs/rl-adapter.md,
 /// read by `gapsim train-adapter --env`) are valid env configs that hold what their names
-/// say: both are residual policies on LQR observing LQR's command and the previous plan;
-/// `rexpert` is paid for the expert's path (no plan noise), `residual` for the plans' over
-/// 10 steps with PlanTF-sized plan noise.
+/// say: all are residual policies on LQR observing LQR's command and the previous plan;
+/// `residual` is paid for the plans' positions over 10 steps with PlanTF-sized plan noise,
+/// the others for the expert's path (no plan noise), the `rsafe` ones with off-road
+/// termination, a termination penalty and the continuous comfort penalty.
 #[test]
 fn committed_adapter_configs_are_valid_and_hold_their_variant() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/adapter");
@@ -982,14 +983,24 @@ fn committed_adapter_configs_are_valid_and_hold_their_variant() {
         assert_eq!(config.action.steering_rate_scale, 0.2, "{name}");
         assert!(config.observation.lqr_command, "{name}");
         assert!(config.observation.previous_plan, "{name}");
-        let expert = name == "rexpert";
+        // every variant but `residual` is trained behind PlanTF, paid for the expert's path
+        let expert = name != "residual";
         let target = config.reward.tracking_target;
         assert_eq!(target == TrackingTarget::Expert, expert, "{name}");
         assert_eq!(config.plan_noise.is_some(), !expert, "{name}");
         let horizon = if expert { 1 } else { 10 };
         assert_eq!(config.reward.tracking_horizon, horizon, "{name}");
+        // the `rsafe` variants add what the CLS multipliers score: leaving the road ends the
+        // episode, and ending it (off road, at-fault collision, 4 m from the expert) costs
+        let safe = name.starts_with("rsafe");
+        assert_eq!(config.termination.off_road, safe, "{name}");
+        let (termination, comfort) = if safe { (-10.0, -0.5) } else { (0.0, 0.0) };
+        assert_eq!(config.reward.termination, termination, "{name}");
+        assert_eq!(config.reward.comfort, comfort, "{name}");
+        let scale = if name == "rsafe-wide" { 3.0 } else { 15.0 };
+        assert_eq!(config.reward.tracking_scale, scale, "{name}");
         names.push(name);
     }
     names.sort();
-    assert_eq!(names, ["residual", "rexpert"]);
+    assert_eq!(names, ["residual", "rexpert", "rsafe", "rsafe-wide"]);
 }
