@@ -4,8 +4,9 @@
 //! The tracker builds exactly the observation the training env built (the same function,
 //! [`tracking_observation`], from the same state, plan, time and previous action), takes
 //! the policy's mean action, clipped to [-1, 1], and scales it with the env's action
-//! scales; with `action.residual_lqr` it adds the command to LQR's, which it computes as the
-//! env does (nuPlan's LQR, default parameters, the same state and plan). The env configuration comes from the checkpoint's metadata (`env_config`,
+//! scales; with `action.residual_lqr` it adds the command to the base tracker's
+//! (`action.base_tracker`: nuPlan's LQR or iLQR), which it computes as the env does (default
+//! parameters, the same state and plan). The env configuration comes from the checkpoint's metadata (`env_config`,
 //! written by `gapsim train-adapter`), so a checkpoint cannot be driven with another
 //! observation layout or other action scales.
 
@@ -14,7 +15,7 @@ use crate::{AdapterError, InferencePolicy};
 use gapsim_env::dynamics::Command;
 use gapsim_env::rl::{observation_layout, tracking_observation, EnvConfig};
 use gapsim_env::state::EgoState;
-use gapsim_env::tracker::{LqrTracker, TrackError, Tracker};
+use gapsim_env::tracker::{ClassicTracker, TrackError, Tracker};
 use gapsim_env::trajectory::Trajectory;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -102,8 +103,8 @@ impl AdapterCheckpoint {
             action: [0.0; 2],
             prev: [0.0; 2],
             plans: PlanPair::default(),
-            lqr: (self.env.action.residual_lqr || self.env.observation.lqr_command)
-                .then(LqrTracker::default),
+            base: (self.env.action.residual_lqr || self.env.observation.lqr_command)
+                .then(|| self.env.action.base_tracker.build()),
         })
     }
 }
@@ -118,8 +119,8 @@ pub struct RlAdapter {
     /// The last plan seen (its revision), and the one before it, for a layout with
     /// `previous_plan`.
     plans: PlanPair,
-    /// LQR, for `action.residual_lqr` or `observation.lqr_command`.
-    lqr: Option<LqrTracker>,
+    /// The base tracker, for `action.residual_lqr` or `observation.lqr_command`.
+    base: Option<ClassicTracker>,
 }
 
 /// The last two distinct plans a tracker was given (told apart by their revision).
@@ -177,8 +178,8 @@ impl Tracker for RlAdapter {
         state: &EgoState,
         trajectory: &Trajectory,
     ) -> Result<Command, TrackError> {
-        let base = match self.lqr.as_mut() {
-            Some(lqr) => lqr.track(current_us, next_us, state, trajectory)?,
+        let base = match self.base.as_mut() {
+            Some(tracker) => tracker.track(current_us, next_us, state, trajectory)?,
             None => Command::default(),
         };
         let previous = if self.env.observation.previous_plan {

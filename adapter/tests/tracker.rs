@@ -7,8 +7,8 @@ use gapsim_adapter::{AdapterCheckpoint, AdapterError, PpoConfig, Trainer};
 use gapsim_env::dynamics::KinematicBicycle;
 use gapsim_env::planner::{LogReplay, PlanError, Planner, PlannerInput};
 use gapsim_env::rl::{
-    observation_layout, observation_size, AutoresetMode, EnvConfig, EnvPlanner, EpisodeOrder,
-    ObservationConfig, Perturbation, TerminationConfig, VecEnv, VectorEnv,
+    observation_layout, observation_size, AutoresetMode, BaseTracker, EnvConfig, EnvPlanner,
+    EpisodeOrder, ObservationConfig, Perturbation, TerminationConfig, VecEnv, VectorEnv,
 };
 use gapsim_env::scenario::generate::generate;
 use gapsim_env::scenario::{Scenario, ScenarioType};
@@ -107,6 +107,18 @@ fn an_adapter_that_sees_the_previous_plan_drives_as_in_the_env() {
 fn a_residual_adapter_that_sees_lqr_drives_as_in_the_env() {
     let mut config = training_config();
     config.action.residual_lqr = true;
+    config.action.accel_scale = 1.0;
+    config.action.steering_rate_scale = 0.2;
+    config.observation.lqr_command = true;
+    config.observation.previous_plan = true;
+    the_adapter_drives_as_in_the_env(config, true);
+}
+
+#[test]
+fn a_residual_adapter_on_ilqr_drives_as_in_the_env() {
+    let mut config = training_config();
+    config.action.residual_lqr = true;
+    config.action.base_tracker = BaseTracker::Ilqr;
     config.action.accel_scale = 1.0;
     config.action.steering_rate_scale = 0.2;
     config.observation.lqr_command = true;

@@ -6,9 +6,9 @@ use gapsim_env::dynamics::{ActuatorConfig, Command, VehicleModel};
 use gapsim_env::metrics::closed_loop_score;
 use gapsim_env::planner::{BatchPlanner, LogReplay, PlanError, Planner, PlannerInput};
 use gapsim_env::rl::{
-    observation_size, ActionConfig, AutoresetMode, DoneReason, EnvConfig, EnvPlanner, EpisodeOrder,
-    ObservationConfig, Perturbation, PlanNoise, RewardWeights, RlError, TerminationConfig,
-    TrackingTarget, VecEnv, VectorEnv, MAX_NUM_ENVS, REWARD_TERMS,
+    observation_size, ActionConfig, AutoresetMode, BaseTracker, DoneReason, EnvConfig, EnvPlanner,
+    EpisodeOrder, ObservationConfig, Perturbation, PlanNoise, RewardWeights, RlError,
+    TerminationConfig, TrackingTarget, VecEnv, VectorEnv, MAX_NUM_ENVS, REWARD_TERMS,
 };
 use gapsim_env::scenario::generate::generate;
 use gapsim_env::scenario::{Scenario, ScenarioType};
@@ -47,14 +47,18 @@ fn no_early_termination() -> TerminationConfig {
 /// Drives env 0 with nuPlan's LQR (fresh, default parameters) until its first episode
 /// ends; returns the ego states (iteration 0..=N) and the episode's CLS.
 fn drive_with_lqr(env: &mut VecEnv) -> (Vec<EgoState>, Option<f64>) {
-    let mut lqr = LqrTracker::default();
+    drive_with(env, &mut LqrTracker::default())
+}
+
+/// Drives env 0 with `tracker` until its first episode ends, as [`drive_with_lqr`].
+fn drive_with(env: &mut VecEnv, tracker: &mut impl Tracker) -> (Vec<EgoState>, Option<f64>) {
     env.reset(0).unwrap();
     let mut egos = vec![*env.episode(0).ego()];
     loop {
         let scenario = &env.scenarios()[env.scenario_index(0)];
         let ep = env.episode(0);
         let (now, next) = ep.step_times(scenario);
-        let command = lqr.track(now, next, ep.ego(), ep.trajectory()).unwrap();
+        let command = tracker.track(now, next, ep.ego(), ep.trajectory()).unwrap();
         let view = env.step_commands(&[command]).unwrap();
         let done = view.terminated[0] || view.truncated[0];
         let cls = view.finished.first().and_then(|s| s.cls);
@@ -100,12 +104,19 @@ fn lqr_commands_through_the_env_reproduce_simulate_exactly() {
     }
 }
 
-/// A residual policy (`action.residual_lqr`) adds its scaled action to nuPlan's LQR command,
-/// which `observation.lqr_command` shows it: zero actions drive exactly as LQR does, the
-/// observation's last two values are LQR's command for the state and plan, and a constant
-/// residual drives as LQR's command plus its scaled value given as commands.
+/// A residual policy (`action.residual_lqr`) adds its scaled action to the base tracker's
+/// command (nuPlan's LQR, or iLQR with `action.base_tracker`), which
+/// `observation.lqr_command` shows it: zero actions drive exactly as that tracker does, the
+/// observation's last two values are its command for the state and plan, and a constant
+/// residual drives as its command plus the scaled value given as commands.
 #[test]
-fn a_residual_action_is_added_to_the_lqr_command_it_observes() {
+fn a_residual_action_is_added_to_the_base_command_it_observes() {
+    for base in [BaseTracker::Lqr, BaseTracker::Ilqr] {
+        residual_action_on(base);
+    }
+}
+
+fn residual_action_on(base: BaseTracker) {
     let suite = scenarios(&[(ScenarioType::StartingLeftTurn, 5)]);
     let plain = EnvConfig {
         order: EpisodeOrder::Sequential,
@@ -117,6 +128,7 @@ fn a_residual_action_is_added_to_the_lqr_command_it_observes() {
             accel_scale: 1.0,
             steering_rate_scale: 0.2,
             residual_lqr: true,
+            base_tracker: base,
         },
         observation: ObservationConfig {
             lqr_command: true,
@@ -129,20 +141,24 @@ fn a_residual_action_is_added_to_the_lqr_command_it_observes() {
     let new_env = |config: &EnvConfig| {
         VecEnv::new(suite.clone(), EnvPlanner::log_replay(), 1, config.clone()).unwrap()
     };
-    let (lqr_egos, _) = drive_with_lqr(&mut new_env(&plain));
+    let (base_egos, _) = drive_with(&mut new_env(&plain), &mut base.build());
 
     for u in [[0.0f32, 0.0], [0.5, -0.25]] {
         let mut env = new_env(&residual);
         let mut reference = new_env(&plain);
         reference.reset(0).unwrap();
-        let mut lqr = LqrTracker::default();
+        let mut tracker = base.build();
         let mut obs = env.reset(0).unwrap().obs.to_vec();
         let mut egos = vec![*env.episode(0).ego()];
         loop {
             let ep = env.episode(0);
             let (now, next) = ep.step_times(&suite[0]);
-            let c = lqr.track(now, next, ep.ego(), ep.trajectory()).unwrap();
-            assert_eq!(obs[n - 2..], [c.accel as f32, c.steering_rate as f32]);
+            let c = tracker.track(now, next, ep.ego(), ep.trajectory()).unwrap();
+            assert_eq!(
+                obs[n - 2..],
+                [c.accel as f32, c.steering_rate as f32],
+                "{base:?}"
+            );
             let v = env.step(&u).unwrap();
             let done = v.terminated[0] || v.truncated[0];
             obs = v.obs.to_vec();
@@ -152,17 +168,23 @@ fn a_residual_action_is_added_to_the_lqr_command_it_observes() {
             );
             reference.step_commands(&[command]).unwrap();
             egos.push(*env.episode(0).ego());
-            assert_eq!(reference.episode(0).ego(), env.episode(0).ego());
+            assert_eq!(reference.episode(0).ego(), env.episode(0).ego(), "{base:?}");
             if done {
                 break;
             }
         }
         if u == [0.0, 0.0] {
-            assert_eq!(egos, lqr_egos);
+            assert_eq!(egos, base_egos, "{base:?}");
         } else {
-            // the residual moved the ego: 0.5 m/s^2 more than LQR for the whole run
-            let (a, b) = (egos.last().unwrap(), lqr_egos.last().unwrap());
-            assert!((a.x - b.x).hypot(a.y - b.y) > 1.0, "{a:?} {b:?}");
+            // the residual moved the ego: 0.5 m/s^2 more than the base for the whole run;
+            // iLQR's feedback pulls the ego back to the plan's timing harder than LQR's (it
+            // ends 0.62 m away where LQR ends over 1 m away)
+            let (a, b) = (egos.last().unwrap(), base_egos.last().unwrap());
+            let moved = match base {
+                BaseTracker::Lqr => 1.0,
+                BaseTracker::Ilqr => 0.5,
+            };
+            assert!((a.x - b.x).hypot(a.y - b.y) > moved, "{base:?} {a:?} {b:?}");
         }
     }
 }
@@ -961,10 +983,10 @@ fn clean_targets_pay_the_plans_before_their_noise() {
 
 /// The env configs committed in configs/adapter (the adapter variants of docs/rl-adapter.md,
 /// read by `gapsim train-adapter --env`) are valid env configs that hold what their names
-/// say: all are residual policies on LQR observing LQR's command and the previous plan;
-/// `residual` is paid for the plans' positions over 10 steps with PlanTF-sized plan noise,
-/// the others for the expert's path (no plan noise), the `rsafe` ones with off-road
-/// termination, a termination penalty and the continuous comfort penalty.
+/// say: all are residual policies on LQR (`rilqr` on iLQR) observing its command and the
+/// previous plan; `residual` is paid for the plans' positions over 10 steps with
+/// PlanTF-sized plan noise, the others for the expert's path (no plan noise), the `rsafe`
+/// ones with off-road termination, a termination penalty and the continuous comfort penalty.
 #[test]
 fn committed_adapter_configs_are_valid_and_hold_their_variant() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/adapter");
@@ -999,8 +1021,18 @@ fn committed_adapter_configs_are_valid_and_hold_their_variant() {
         assert_eq!(config.reward.comfort, comfort, "{name}");
         let scale = if name == "rsafe-wide" { 3.0 } else { 15.0 };
         assert_eq!(config.reward.tracking_scale, scale, "{name}");
+        // `rilqr` is `rexpert` on iLQR's command instead of LQR's
+        let base = if name == "rilqr" {
+            BaseTracker::Ilqr
+        } else {
+            BaseTracker::Lqr
+        };
+        assert_eq!(config.action.base_tracker, base, "{name}");
         names.push(name);
     }
     names.sort();
-    assert_eq!(names, ["residual", "rexpert", "rsafe", "rsafe-wide"]);
+    assert_eq!(
+        names,
+        ["residual", "rexpert", "rilqr", "rsafe", "rsafe-wide"]
+    );
 }

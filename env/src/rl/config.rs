@@ -8,6 +8,7 @@ use super::comfort_excess;
 use super::MAX_TRACKING_HORIZON;
 use super::{AutoresetMode, RlError};
 use crate::dynamics::{ActuatorConfig, Command, VehicleModel};
+use crate::tracker::{ClassicTracker, IlqrTracker, LqrTracker};
 use serde::{Deserialize, Serialize};
 
 /// How actions in [-1, 1] map to physical commands.
@@ -18,11 +19,42 @@ pub struct ActionConfig {
     pub accel_scale: f64,
     /// Steering rate at action 1 [rad/s].
     pub steering_rate_scale: f64,
-    /// A residual policy: the command is nuPlan's LQR command for the observed plan (default
-    /// parameters, from the same state and plan) plus the scaled action, so that action 0
-    /// drives exactly as LQR does. Left out of the configuration's JSON when off.
+    /// A residual policy: the command is the base tracker's command for the observed plan
+    /// ([`base_tracker`](Self::base_tracker), nuPlan's LQR by default; default parameters,
+    /// from the same state and plan) plus the scaled action, so that action 0 drives exactly
+    /// as that tracker does. Left out of the configuration's JSON when off.
     #[serde(skip_serializing_if = "std::ops::Not::not")]
     pub residual_lqr: bool,
+    /// The tracker whose command `residual_lqr` adds the action to and
+    /// `observation.lqr_command` observes. Left out of the JSON when LQR (the default), so
+    /// that earlier checkpoints' configurations read as before.
+    #[serde(skip_serializing_if = "BaseTracker::is_lqr")]
+    pub base_tracker: BaseTracker,
+}
+
+/// The classical tracker a residual adapter builds on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BaseTracker {
+    /// nuPlan's LQR tracker.
+    #[default]
+    Lqr,
+    /// nuPlan's iLQR tracker.
+    Ilqr,
+}
+
+impl BaseTracker {
+    fn is_lqr(&self) -> bool {
+        *self == Self::Lqr
+    }
+
+    /// A tracker of this kind with nuPlan's default parameters.
+    pub fn build(&self) -> ClassicTracker {
+        match self {
+            Self::Lqr => ClassicTracker::Lqr(LqrTracker::default()),
+            Self::Ilqr => ClassicTracker::Ilqr(IlqrTracker::default()),
+        }
+    }
 }
 
 impl ActionConfig {
@@ -45,6 +77,7 @@ impl Default for ActionConfig {
             accel_scale: 5.0,
             steering_rate_scale: 1.0,
             residual_lqr: false,
+            base_tracker: BaseTracker::Lqr,
         }
     }
 }
@@ -370,6 +403,12 @@ impl EnvConfig {
             self.action.steering_rate_scale,
         )?;
         let o = &self.observation;
+        if !self.action.base_tracker.is_lqr() && !self.action.residual_lqr && !o.lqr_command {
+            return Err(bad(
+                "action.base_tracker",
+                "is read only with `action.residual_lqr` or `observation.lqr_command`; set one",
+            ));
+        }
         if o.plan_times_s.is_empty() {
             return Err(bad("observation.plan_times_s", "must not be empty"));
         }

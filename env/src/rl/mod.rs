@@ -21,7 +21,7 @@ mod termination;
 mod vec_env;
 
 pub use config::{
-    ActionConfig, EnvConfig, EpisodeOrder, ObservationConfig, Perturbation, PlanNoise,
+    ActionConfig, BaseTracker, EnvConfig, EpisodeOrder, ObservationConfig, Perturbation, PlanNoise,
     RewardWeights, TerminationConfig, TrackingTarget,
 };
 pub use env_planner::{EnvPlanner, PlannerFactory};

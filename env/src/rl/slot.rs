@@ -6,8 +6,8 @@ use super::observation::{write_observation, ObservationInput};
 use super::plan_noise::{clipped_normal, PlanErrors};
 use super::termination::{at_fault_collision, off_road};
 use super::{
-    AutoresetMode, DoneReason, EnvConfig, EpisodeOrder, EpisodeStats, RewardInput, RewardTerms,
-    RlError, TrackingTarget, MAX_TRACKING_HORIZON, REWARD_TERMS,
+    AutoresetMode, BaseTracker, DoneReason, EnvConfig, EpisodeOrder, EpisodeStats, RewardInput,
+    RewardTerms, RlError, TrackingTarget, MAX_TRACKING_HORIZON, REWARD_TERMS,
 };
 use crate::dynamics::{Actuator, Command, MotionModel, VehicleModel};
 use crate::geometry::{wrap_angle, Pose};
@@ -16,7 +16,7 @@ use crate::planner::Planner;
 use crate::scenario::Scenario;
 use crate::sim::{Episode, SharedLog, SimError, SimMode};
 use crate::state::{us_to_s, EgoState};
-use crate::tracker::{LqrTracker, TrackError, Tracker};
+use crate::tracker::{ClassicTracker, TrackError, Tracker};
 use crate::trajectory::{PlanView, Trajectory};
 use crate::vehicle::VehicleParameters;
 use rand::{RngExt, SeedableRng};
@@ -128,8 +128,8 @@ pub(super) struct Slot {
     pub(super) previous: Trajectory,
     /// Whether `previous` holds this episode's previous plan.
     pub(super) has_previous: bool,
-    /// LQR's command for the current state and plan (with `action.residual_lqr` or
-    /// `observation.lqr_command`).
+    /// The base tracker's command for the current state and plan (with
+    /// `action.residual_lqr` or `observation.lqr_command`).
     pub(super) base: Option<Box<BaseCommand>>,
     pub(super) actuator: Actuator,
     pub(super) rng: ChaCha8Rng,
@@ -179,7 +179,7 @@ impl Slot {
             clean: plan_buffer(),
             has_previous: false,
             base: (config.action.residual_lqr || config.observation.lqr_command)
-                .then(|| Box::new(BaseCommand::new())),
+                .then(|| Box::new(BaseCommand::new(config.action.base_tracker))),
             actuator: Actuator::new(config.actuator).map_err(|e| RlError::Config {
                 field: "actuator",
                 problem: e.to_string(),
@@ -486,7 +486,7 @@ impl Slot {
         done
     }
 
-    /// Computes LQR's command for the current state and plan (a no-op without
+    /// Computes the base tracker's command for the current state and plan (a no-op without
     /// `action.residual_lqr` and `observation.lqr_command`). A log-replay plan is copied
     /// into the command's own buffer (no allocation once warm).
     pub(super) fn refresh_base(&mut self, sh: &Shared) -> Result<(), TrackError> {
@@ -502,11 +502,11 @@ impl Slot {
                 &base.plan
             }
         };
-        base.command = base.lqr.track(now, next, self.episode.ego(), plan)?;
+        base.command = base.tracker.track(now, next, self.episode.ego(), plan)?;
         Ok(())
     }
 
-    /// LQR's command as [`refresh_base`](Self::refresh_base) last computed it (zero
+    /// The base command as [`refresh_base`](Self::refresh_base) last computed it (zero
     /// without one).
     pub(super) fn base_command(&self) -> Command {
         self.base
@@ -558,19 +558,20 @@ impl Slot {
     }
 }
 
-/// LQR's command for an episode's current state and plan, with the tracker (its fit is
-/// reused while the plan is the same) and the buffer a log-replay plan is copied into.
+/// The base tracker's command for an episode's current state and plan, with the tracker
+/// (LQR reuses its fit while the plan is the same) and the buffer a log-replay plan is
+/// copied into.
 #[derive(Debug)]
 pub(super) struct BaseCommand {
-    pub(super) lqr: LqrTracker,
+    pub(super) tracker: ClassicTracker,
     pub(super) plan: Trajectory,
     pub(super) command: Command,
 }
 
 impl BaseCommand {
-    pub(super) fn new() -> Self {
+    pub(super) fn new(kind: BaseTracker) -> Self {
         Self {
-            lqr: LqrTracker::default(),
+            tracker: kind.build(),
             plan: plan_buffer(),
             command: Command::default(),
         }

@@ -89,6 +89,31 @@ pub trait Tracker: Send {
     ) -> Result<Command, TrackError>;
 }
 
+/// nuPlan's LQR or iLQR tracker by value, chosen at run time (the base command of a
+/// residual RL adapter, `action.base_tracker`).
+#[derive(Debug, Clone)]
+pub enum ClassicTracker {
+    /// [`LqrTracker`].
+    Lqr(LqrTracker),
+    /// [`IlqrTracker`].
+    Ilqr(IlqrTracker),
+}
+
+impl Tracker for ClassicTracker {
+    fn track(
+        &mut self,
+        current_us: i64,
+        next_us: i64,
+        state: &EgoState,
+        trajectory: &Trajectory,
+    ) -> Result<Command, TrackError> {
+        match self {
+            Self::Lqr(t) => t.track(current_us, next_us, state, trajectory),
+            Self::Ilqr(t) => t.track(current_us, next_us, state, trajectory),
+        }
+    }
+}
+
 impl<T: Tracker + ?Sized> Tracker for Box<T> {
     fn reset(&mut self) {
         (**self).reset();
