@@ -718,7 +718,7 @@ fn behind_log_replay_every_tracking_horizon_pays_the_papers_tracking_term() {
 }
 
 #[test]
-fn bad_reward_settings_name_their_field() {
+fn bad_reward_and_action_settings_name_their_field() {
     let check = |edit: &dyn Fn(&mut EnvConfig), field: &str| {
         let mut config = EnvConfig::default();
         edit(&mut config);
@@ -743,6 +743,11 @@ fn bad_reward_settings_name_their_field() {
     check(
         &|c| c.reward.termination = f64::INFINITY,
         "reward.termination",
+    );
+    // iLQR as the base of a policy that neither adds nor observes a base command
+    check(
+        &|c| c.action.base_tracker = BaseTracker::Ilqr,
+        "action.base_tracker",
     );
 }
 

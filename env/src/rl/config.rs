@@ -8,7 +8,7 @@ use super::comfort_excess;
 use super::MAX_TRACKING_HORIZON;
 use super::{AutoresetMode, RlError};
 use crate::dynamics::{ActuatorConfig, Command, VehicleModel};
-use crate::tracker::{ClassicTracker, IlqrTracker, LqrTracker};
+use crate::tracker::ClassicTracker;
 use serde::{Deserialize, Serialize};
 
 /// How actions in [-1, 1] map to physical commands.
@@ -51,8 +51,8 @@ impl BaseTracker {
     /// A tracker of this kind with nuPlan's default parameters.
     pub fn build(&self) -> ClassicTracker {
         match self {
-            Self::Lqr => ClassicTracker::Lqr(LqrTracker::default()),
-            Self::Ilqr => ClassicTracker::Ilqr(IlqrTracker::default()),
+            Self::Lqr => ClassicTracker::Lqr(Box::default()),
+            Self::Ilqr => ClassicTracker::Ilqr(Box::default()),
         }
     }
 }

@@ -93,10 +93,11 @@ pub trait Tracker: Send {
 /// residual RL adapter, `action.base_tracker`).
 #[derive(Debug, Clone)]
 pub enum ClassicTracker {
-    /// [`LqrTracker`].
-    Lqr(LqrTracker),
+    /// [`LqrTracker`] (both boxed: their fixed-size matrices differ in size by hundreds of
+    /// bytes).
+    Lqr(Box<LqrTracker>),
     /// [`IlqrTracker`].
-    Ilqr(IlqrTracker),
+    Ilqr(Box<IlqrTracker>),
 }
 
 impl Tracker for ClassicTracker {
