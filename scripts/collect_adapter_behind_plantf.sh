@@ -59,13 +59,25 @@ for s in 1 2 3; do add $E/dyn-hard-s2-rexpert-dyn-s$s "$P-dynamic" $s rl:rexpert
 # every run; among IDM agents the runs end in -rcls)
 N=out/plantf/eval17-stream-e16-s1
 Q=plantf-small-stream-e16-s1
+V="residual rexpert rexpert-scratch rsafe-scratch rsafe-wide-scratch rilqr-scratch"
 for suite in random hard; do
   for r in "" -rcls; do
-    for t in lqr ilqr; do add $N/$t-$suite$r "$Q" - $t; done
-    for v in residual rexpert rexpert-scratch; do
-      for s in 1 2 3; do add $N/$v-s$s-$suite$r "$Q" $s rl:$v; done
+    for t in lqr ilqr; do
+      add $N/$t-$suite$r "$Q" - $t
+      add $N/$t-dynamic-$suite$r "$Q-dynamic" - $t
+    done
+    for v in $V; do
+      for s in 1 2 3; do
+        add $N/$v-s$s-$suite$r "$Q" $s rl:$v
+        add $N/$v-s$s-dynamic-$suite$r "$Q-dynamic" $s rl:$v
+      done
     done
   done
   add $N/perfect-$suite "$Q" - perfect
+  # the same adapters behind log replay (planner label: log replay, the adapters trained
+  # for stream-e16-s1)
+  for v in $V; do
+    for s in 1 2 3; do add $N/$v-s$s-logreplay-$suite log-replay-e16s1 $s rl:$v; done
+  done
 done
 python3 scripts/collect_closed_loop.py docs/results/adapter_behind_plantf.csv "${specs[@]}"
