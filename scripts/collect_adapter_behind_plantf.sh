@@ -67,7 +67,7 @@ for suite in random hard; do
       add $N/$t-dynamic-$suite$r "$Q-dynamic" - $t
     done
     for v in $V; do
-      for s in 1 2 3; do
+      for s in 1 2 3 4 5; do
         add $N/$v-s$s-$suite$r "$Q" $s rl:$v
         add $N/$v-s$s-dynamic-$suite$r "$Q-dynamic" $s rl:$v
       done
@@ -77,7 +77,7 @@ for suite in random hard; do
   # the same adapters behind log replay (planner label: log replay, the adapters trained
   # for stream-e16-s1)
   for v in $V; do
-    for s in 1 2 3; do add $N/$v-s$s-logreplay-$suite log-replay-e16s1 $s rl:$v; done
+    for s in 1 2 3 4 5; do add $N/$v-s$s-logreplay-$suite log-replay-e16s1 $s rl:$v; done
   done
 done
 python3 scripts/collect_closed_loop.py docs/results/adapter_behind_plantf.csv "${specs[@]}"
