@@ -3,7 +3,7 @@
 # (PLANTF, default out/plantf/stream-e16-s1/checkpoint.safetensors, the best one trained
 # here: docs/plantf.md "Results: a longer schedule").
 #
-#     bash scripts/adapter_behind_plantf.sh baselines            # LQR / iLQR / perfect tracking
+#     bash scripts/adapter_behind_plantf.sh baselines            # LQR / iLQR / ilqr-lqr / perfect
 #     bash scripts/adapter_behind_plantf.sh train residual S...  # behind log replay
 #     bash scripts/adapter_behind_plantf.sh finetune VARIANT S...  # e.g. rexpert[-scratch], behind PlanTF
 #     bash scripts/adapter_behind_plantf.sh eval VARIANT S...    # both suites, NR and R; log replay
@@ -79,6 +79,7 @@ case $step in
   baselines)
     all_runs lqr lqr
     all_runs ilqr ilqr
+    all_runs ilqr-lqr ilqr-lqr
     if [ "$VEHICLE" = kinematic ]; then
       simulate perfect-random perfect random
       simulate perfect-hard perfect hard

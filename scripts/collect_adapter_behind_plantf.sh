@@ -59,10 +59,10 @@ for s in 1 2 3; do add $E/dyn-hard-s2-rexpert-dyn-s$s "$P-dynamic" $s rl:rexpert
 # every run; among IDM agents the runs end in -rcls)
 N=out/plantf/eval17-stream-e16-s1
 Q=plantf-small-stream-e16-s1
-V="residual rexpert rexpert-scratch rsafe-scratch rsafe-wide-scratch rilqr-scratch"
+V="residual rexpert rexpert-scratch rsafe-scratch rsafe-wide-scratch rilqr-scratch rsplit-scratch"
 for suite in random hard; do
   for r in "" -rcls; do
-    for t in lqr ilqr; do
+    for t in lqr ilqr ilqr-lqr; do
       add $N/$t-$suite$r "$Q" - $t
       add $N/$t-dynamic-$suite$r "$Q-dynamic" - $t
     done

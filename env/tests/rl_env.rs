@@ -111,7 +111,7 @@ fn lqr_commands_through_the_env_reproduce_simulate_exactly() {
 /// residual drives as its command plus the scaled value given as commands.
 #[test]
 fn a_residual_action_is_added_to_the_base_command_it_observes() {
-    for base in [BaseTracker::Lqr, BaseTracker::Ilqr] {
+    for base in [BaseTracker::Lqr, BaseTracker::Ilqr, BaseTracker::IlqrLqr] {
         residual_action_on(base);
     }
 }
@@ -178,11 +178,12 @@ fn residual_action_on(base: BaseTracker) {
         } else {
             // the residual moved the ego: 0.5 m/s^2 more than the base for the whole run;
             // iLQR's feedback pulls the ego back to the plan's timing harder than LQR's (it
-            // ends 0.62 m away where LQR ends over 1 m away)
+            // ends 0.62 m away where LQR ends over 1 m away; the split base's acceleration
+            // is iLQR's)
             let (a, b) = (egos.last().unwrap(), base_egos.last().unwrap());
             let moved = match base {
                 BaseTracker::Lqr => 1.0,
-                BaseTracker::Ilqr => 0.5,
+                BaseTracker::Ilqr | BaseTracker::IlqrLqr => 0.5,
             };
             assert!((a.x - b.x).hypot(a.y - b.y) > moved, "{base:?} {a:?} {b:?}");
         }
@@ -988,7 +989,8 @@ fn clean_targets_pay_the_plans_before_their_noise() {
 
 /// The env configs committed in configs/adapter (the adapter variants of docs/rl-adapter.md,
 /// read by `gapsim train-adapter --env`) are valid env configs that hold what their names
-/// say: all are residual policies on LQR (`rilqr` on iLQR) observing its command and the
+/// say: all are residual policies on LQR (`rilqr` on iLQR, `rsplit` on iLQR's acceleration
+/// with LQR's steering rate) observing its command and the
 /// previous plan; `residual` is paid for the plans' positions over 10 steps with
 /// PlanTF-sized plan noise, the others for the expert's path (no plan noise), the `rsafe`
 /// ones with off-road termination, a termination penalty and the continuous comfort penalty.
@@ -1026,11 +1028,12 @@ fn committed_adapter_configs_are_valid_and_hold_their_variant() {
         assert_eq!(config.reward.comfort, comfort, "{name}");
         let scale = if name == "rsafe-wide" { 3.0 } else { 15.0 };
         assert_eq!(config.reward.tracking_scale, scale, "{name}");
-        // `rilqr` is `rexpert` on iLQR's command instead of LQR's
-        let base = if name == "rilqr" {
-            BaseTracker::Ilqr
-        } else {
-            BaseTracker::Lqr
+        // `rilqr` is `rexpert` on iLQR's command instead of LQR's, `rsplit` on iLQR's
+        // acceleration and LQR's steering rate
+        let base = match name.as_str() {
+            "rilqr" => BaseTracker::Ilqr,
+            "rsplit" => BaseTracker::IlqrLqr,
+            _ => BaseTracker::Lqr,
         };
         assert_eq!(config.action.base_tracker, base, "{name}");
         names.push(name);
@@ -1038,6 +1041,13 @@ fn committed_adapter_configs_are_valid_and_hold_their_variant() {
     names.sort();
     assert_eq!(
         names,
-        ["residual", "rexpert", "rilqr", "rsafe", "rsafe-wide"]
+        [
+            "residual",
+            "rexpert",
+            "rilqr",
+            "rsafe",
+            "rsafe-wide",
+            "rsplit"
+        ]
     );
 }

@@ -4,7 +4,7 @@
 use gapsim_env::dynamics::ActuatorConfig;
 use gapsim_env::dynamics::{Command, KinematicBicycle, MotionModel, VehicleModel};
 use gapsim_env::state::EgoState;
-use gapsim_env::tracker::{ControllerKind, LqrTracker, Tracker};
+use gapsim_env::tracker::{ControllerKind, IlqrTracker, LqrTracker, SplitTracker, Tracker};
 use gapsim_env::trajectory::Trajectory;
 use proptest::prelude::*;
 
@@ -111,6 +111,39 @@ fn lqr_longitudinal_gain_is_ten_elevenths() {
     let c = LqrTracker::default().track(0, DT, &ego, &traj).unwrap();
     assert!((c.accel - 10.0 / 11.0 * 2.0).abs() < 1e-6, "{c:?}");
     assert!(c.steering_rate.abs() < 1e-9);
+}
+
+#[test]
+fn the_split_tracker_takes_ilqrs_acceleration_and_lqrs_steering_rate() {
+    // On a curve at 10 m/s, the ego 2 m/s slow, 0.5 m off the path and with its wheels
+    // straight, both trackers accelerate and steer, with different numbers: the split
+    // command is iLQR's acceleration with LQR's steering rate, each to the bit.
+    let l = log(10.0, 0.05, 10.0);
+    let ego = EgoState {
+        y: 0.5,
+        vx: 8.0,
+        ..Default::default()
+    };
+    let traj = Trajectory::new(l[..81].to_vec()).unwrap();
+    let lqr = LqrTracker::default().track(0, DT, &ego, &traj).unwrap();
+    let ilqr = IlqrTracker::default().track(0, DT, &ego, &traj).unwrap();
+    let split = SplitTracker::default().track(0, DT, &ego, &traj).unwrap();
+    assert!((lqr.accel - ilqr.accel).abs() > 0.05, "{lqr:?} {ilqr:?}");
+    assert!(
+        (lqr.steering_rate - ilqr.steering_rate).abs() > 0.01,
+        "{lqr:?} {ilqr:?}"
+    );
+    assert_eq!(split, Command::new(ilqr.accel, lqr.steering_rate));
+    // the controller of that name drives with it
+    let kind = ControllerKind::from_name("ilqr-lqr").unwrap();
+    assert_eq!(kind.name(), "ilqr-lqr");
+    let mut c = kind
+        .build(VehicleModel::default(), ActuatorConfig::default())
+        .unwrap();
+    c.reset(&ego);
+    let next = c.step(0, DT, &ego, &traj).unwrap();
+    let want = KinematicBicycle::default().propagate(&ego, split, DT);
+    assert_eq!((next.x, next.y, next.vx), (want.x, want.y, want.vx));
 }
 
 #[test]

@@ -183,14 +183,15 @@ impl PlannerSpec {
 /// The trackers selectable by name: nuPlan's controllers or a trained RL adapter.
 #[derive(Debug, Clone)]
 pub enum TrackerSpec {
-    /// Perfect tracking, LQR or iLQR.
+    /// Perfect tracking, LQR, iLQR or iLQR's acceleration with LQR's steering.
     Classic(ControllerKind),
     /// An RL adapter checkpoint (`rl:PATH`).
     Rl(Arc<AdapterCheckpoint>),
 }
 
 impl TrackerSpec {
-    /// `perfect`, `lqr`, `ilqr` or `rl:PATH` (the checkpoint is read and checked here).
+    /// `perfect`, `lqr`, `ilqr`, `ilqr-lqr` or `rl:PATH` (the checkpoint is read and checked
+    /// here).
     pub fn parse(name: &str) -> Result<Self> {
         if let Some(path) = name.strip_prefix("rl:") {
             let checkpoint =
@@ -200,7 +201,10 @@ impl TrackerSpec {
         ControllerKind::from_name(name)
             .map(Self::Classic)
             .with_context(|| {
-                format!("unknown --tracker '{name}': expected perfect, lqr, ilqr or rl:PATH")
+                format!(
+                    "unknown --tracker '{name}': expected {} or rl:PATH",
+                    ControllerKind::NAMES.join(", ")
+                )
             })
     }
 

@@ -38,7 +38,10 @@ pub struct TrackArgs {
 
 fn controller_kind(name: &str) -> Result<ControllerKind> {
     ControllerKind::from_name(name).with_context(|| {
-        format!("unknown --controller '{name}': expected one of lqr, ilqr, perfect")
+        format!(
+            "unknown --controller '{name}': expected one of {}",
+            ControllerKind::NAMES.join(", ")
+        )
     })
 }
 

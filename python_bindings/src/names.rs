@@ -14,7 +14,7 @@ use std::sync::Arc;
 /// Planner names.
 pub const PLANNER_NAMES: [&str; 3] = ["log-replay", "idm", "pdm-closed"];
 /// Tracker names of `simulate` (`rl:PATH` adapters need libtorch: use the command line).
-pub const TRACKER_NAMES: [&str; 3] = ["perfect", "lqr", "ilqr"];
+pub const TRACKER_NAMES: [&str; 4] = ControllerKind::NAMES;
 pub use gapsim_env::sim::{AGENT_NAMES, MODE_NAMES};
 
 /// The planners selectable by name.
@@ -57,7 +57,7 @@ impl PlannerSpec {
     }
 }
 
-/// The controller of a tracker name (`perfect`, `lqr`, `ilqr`).
+/// The controller of a tracker name (`perfect`, `lqr`, `ilqr`, `ilqr-lqr`).
 pub fn controller_kind(name: &str) -> PyResult<ControllerKind> {
     if name.starts_with("rl:") {
         return Err(value_error(format!(

@@ -41,6 +41,8 @@ pub enum BaseTracker {
     Lqr,
     /// nuPlan's iLQR tracker.
     Ilqr,
+    /// iLQR's acceleration with LQR's steering rate ([`SplitTracker`](crate::tracker::SplitTracker)).
+    IlqrLqr,
 }
 
 impl BaseTracker {
@@ -53,6 +55,7 @@ impl BaseTracker {
         match self {
             Self::Lqr => ClassicTracker::Lqr(Box::default()),
             Self::Ilqr => ClassicTracker::Ilqr(Box::default()),
+            Self::IlqrLqr => ClassicTracker::Split(Box::default()),
         }
     }
 }

@@ -1,7 +1,8 @@
 //! Trackers and controllers: how a planned [`Trajectory`] becomes the next ego state.
 //!
 //! A [`Tracker`] turns (ego state, trajectory) into a [`Command`] (acceleration, steering
-//! rate): nuPlan's [`LqrTracker`] and [`IlqrTracker`] here, the RL adapter elsewhere. A
+//! rate): nuPlan's [`LqrTracker`] and [`IlqrTracker`] here (and [`SplitTracker`], iLQR's
+//! acceleration with LQR's steering rate), the RL adapter elsewhere. A
 //! [`Controller`] produces the next [`EgoState`]: either [`TwoStageController`] (a tracker, an
 //! optional [`Actuator`] stage and a [`MotionModel`], nuPlan's two-stage controller) or
 //! [`PerfectTracking`], which places the ego exactly on the trajectory and has no command.
@@ -10,11 +11,13 @@ mod fit;
 mod ilqr;
 mod lqr;
 mod perfect;
+mod split;
 
 pub use fit::{FitPenalties, ProfileFit};
 pub use ilqr::{IlqrParams, IlqrTracker, IlqrWarmStartParams};
 pub use lqr::{LqrParams, LqrTracker};
 pub use perfect::PerfectTracking;
+pub use split::SplitTracker;
 
 use crate::dynamics::{
     Actuator, ActuatorConfig, ActuatorError, Command, MotionModel, VehicleModel,
@@ -89,8 +92,8 @@ pub trait Tracker: Send {
     ) -> Result<Command, TrackError>;
 }
 
-/// nuPlan's LQR or iLQR tracker by value, chosen at run time (the base command of a
-/// residual RL adapter, `action.base_tracker`).
+/// nuPlan's LQR or iLQR tracker, or the [`SplitTracker`] of the two, by value, chosen at run
+/// time (the base command of a residual RL adapter, `action.base_tracker`).
 #[derive(Debug, Clone)]
 pub enum ClassicTracker {
     /// [`LqrTracker`] (both boxed: their fixed-size matrices differ in size by hundreds of
@@ -98,6 +101,8 @@ pub enum ClassicTracker {
     Lqr(Box<LqrTracker>),
     /// [`IlqrTracker`].
     Ilqr(Box<IlqrTracker>),
+    /// [`SplitTracker`].
+    Split(Box<SplitTracker>),
 }
 
 impl Tracker for ClassicTracker {
@@ -111,6 +116,7 @@ impl Tracker for ClassicTracker {
         match self {
             Self::Lqr(t) => t.track(current_us, next_us, state, trajectory),
             Self::Ilqr(t) => t.track(current_us, next_us, state, trajectory),
+            Self::Split(t) => t.track(current_us, next_us, state, trajectory),
         }
     }
 }
@@ -207,18 +213,25 @@ pub enum ControllerKind {
     Lqr,
     /// [`IlqrTracker`] + motion model.
     Ilqr,
+    /// [`SplitTracker`] (iLQR's acceleration, LQR's steering rate) + motion model.
+    IlqrLqr,
 }
 
 impl ControllerKind {
-    /// All kinds, in the order reports list them.
+    /// nuPlan's controllers, in the order reports list them (the conformance cases cover
+    /// these; [`IlqrLqr`](Self::IlqrLqr) is gapsim's).
     pub const ALL: [ControllerKind; 3] = [Self::Lqr, Self::Ilqr, Self::Perfect];
 
-    /// The kind of that name (`perfect`, `lqr`, `ilqr`).
+    /// Every name [`from_name`](Self::from_name) accepts.
+    pub const NAMES: [&'static str; 4] = ["perfect", "lqr", "ilqr", "ilqr-lqr"];
+
+    /// The kind of that name (one of [`NAMES`](Self::NAMES)).
     pub fn from_name(name: &str) -> Option<Self> {
         match name {
             "perfect" => Some(Self::Perfect),
             "lqr" => Some(Self::Lqr),
             "ilqr" => Some(Self::Ilqr),
+            "ilqr-lqr" => Some(Self::IlqrLqr),
             _ => None,
         }
     }
@@ -229,6 +242,7 @@ impl ControllerKind {
             Self::Perfect => "perfect",
             Self::Lqr => "lqr",
             Self::Ilqr => "ilqr",
+            Self::IlqrLqr => "ilqr-lqr",
         }
     }
 
@@ -247,6 +261,11 @@ impl ControllerKind {
             )?),
             Self::Ilqr => Box::new(TwoStageController::with_actuator(
                 IlqrTracker::default(),
+                model,
+                actuator,
+            )?),
+            Self::IlqrLqr => Box::new(TwoStageController::with_actuator(
+                SplitTracker::default(),
                 model,
                 actuator,
             )?),
