@@ -11,8 +11,12 @@
 #     EPOCHS=16 bash scripts/plantf_schedule.sh eval 0    # the closed-loop runs, then collect
 #
 # TORCH_THREADS (default 1) sets --torch-threads of each training: 2 for one run alone on
-# this 2-core machine. Finished trainings and runs are skipped, so every step resumes
-# where it stopped.
+# this 2-core machine. STATE picks the arm of the paper's state ablation on this schedule:
+# sde (default: state6 + SDE, the preset), state6 (`--no-sde`, out/plantf/stream-eE-state6-sS,
+# planner plantf-small-stream-eE-state6) or state3 (`--state-channel 3 --no-sde`).
+# Finished trainings and runs are skipped, so every step resumes where it stopped.
+#
+#     STATE=state6 TORCH_THREADS=2 EPOCHS=16 bash scripts/plantf_schedule.sh train 0
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . scripts/plantf_eval.sh
@@ -21,19 +25,26 @@ EPOCHS=${EPOCHS:-16}
 TORCH_THREADS=${TORCH_THREADS:-1}
 OUT=out/plantf
 SUITES=data/suites
-ARM=stream-e$EPOCHS
+STATE=${STATE:-sde}
+case $STATE in
+  sde) ARM=stream-e$EPOCHS STATE_FLAGS=() ;;
+  state6) ARM=stream-e$EPOCHS-state6 STATE_FLAGS=(--no-sde) ;;
+  state3) ARM=stream-e$EPOCHS-state3 STATE_FLAGS=(--state-channel 3 --no-sde) ;;
+  *) echo "plantf_schedule.sh: unknown STATE '$STATE' (sde, state6 or state3)" >&2; exit 2 ;;
+esac
 LABEL=plantf-small-$ARM
+LOG_PREFIX=plantf_${ARM//-/_}
 step=${1:?usage: plantf_schedule.sh train|eval SEED...}
 shift
 [ $# -gt 0 ] || { echo "plantf_schedule.sh: give at least one seed" >&2; exit 2; }
 
 train() {
-  TRAIN_FLAGS=(--epochs "$EPOCHS" --eval-every 4)
+  TRAIN_FLAGS=(--epochs "$EPOCHS" --eval-every 4 "${STATE_FLAGS[@]}")
   train_streamed "$ARM" "$EPOCHS" "$TORCH_THREADS" "$@"
 }
 
 evaluate() {
-  evaluate_streamed "$ARM" "$LABEL" "plantf_stream_e$EPOCHS" "$@"
+  evaluate_streamed "$ARM" "$LABEL" "$LOG_PREFIX" "$@"
 }
 
 case $step in
