@@ -10,6 +10,7 @@ train_streamed() {
   local arm=$1 epochs=$2 threads=$3
   shift 3
   local pids=() s dir resume
+  mkdir -p "$OUT"
   for s in "$@"; do
     dir=$OUT/$arm-s$s
     if [ -f "$dir/log.csv" ] && [ "$(($(wc -l < "$dir/log.csv") - 1))" -ge "$epochs" ]; then
