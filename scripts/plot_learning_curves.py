@@ -5,7 +5,8 @@
     python scripts/plot_learning_curves.py OUT.png LABEL=RUN_DIR [LABEL=RUN_DIR ...]
 
 RUN_DIR holds the run's log.csv (columns samples, val_min_ade, val_nr_cls; epochs without
-a closed-loop evaluation leave val_nr_cls empty). The closed-loop panel is drawn only when
+a closed-loop evaluation leave val_nr_cls empty); a CSV file in its place is read as that
+log (the copies in docs/results/, so a committed figure can be redrawn without the run). The closed-loop panel is drawn only when
 some run has a closed-loop evaluation (`train-planner --eval-every N`).
 """
 
@@ -20,7 +21,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 
 def read(run: Path):
-    with open(run / "log.csv", newline="") as f:
+    log = run if run.is_file() else run / "log.csv"
+    with open(log, newline="") as f:
         rows = list(csv.DictReader(f))
     ade = [(int(r["samples"]), float(r["val_min_ade"])) for r in rows if r.get("val_min_ade")]
     cls = [(int(r["samples"]), float(r["val_nr_cls"])) for r in rows if r.get("val_nr_cls")]
