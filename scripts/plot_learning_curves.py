@@ -6,8 +6,9 @@
 
 RUN_DIR holds the run's log.csv (columns samples, val_min_ade, val_nr_cls; epochs without
 a closed-loop evaluation leave val_nr_cls empty); a CSV file in its place is read as that
-log (the copies in docs/results/, so a committed figure can be redrawn without the run). The closed-loop panel is drawn only when
-some run has a closed-loop evaluation (`train-planner --eval-every N`).
+log (the copies in docs/results/, so a committed figure can be redrawn without the run).
+The closed-loop panel is drawn only when some run has a closed-loop evaluation
+(`train-planner --eval-every N`).
 """
 
 import csv
